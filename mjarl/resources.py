@@ -1,0 +1,34 @@
+"""Where the shipped MJCF scenes and task definitions live.
+
+In the repository they are the top-level `assets/` and `tasks/` folders; `pip install .` installs them as
+the data packages `mjarl.assets` and `mjarl.tasks` (see pyproject.toml), so they are found the same way
+from a checkout, an editable install and a wheel, without installing generic top-level names.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+
+def _package_dir(name: str) -> Path:
+    try:
+        return Path(str(resources.files(f"mjarl.{name}")))
+    except ModuleNotFoundError:
+        # Running from a source checkout that was never installed.
+        return Path(__file__).resolve().parent.parent / name
+
+
+def assets_dir() -> Path:
+    """Folder holding `car.xml` and `highway.xml`."""
+    return _package_dir("assets")
+
+
+def tasks_dir() -> Path:
+    """Folder holding the task definitions (`*.toml`)."""
+    return _package_dir("tasks")
+
+
+def highway_xml() -> Path:
+    """The two-car highway scene."""
+    return assets_dir() / "highway.xml"
