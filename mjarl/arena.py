@@ -34,7 +34,8 @@ def other_driver(spec: TaskSpec):
     """The built-in driver of the car the agent does not drive."""
     if spec.agent == "lead":
         return drivers.make_driver("follower", spec.follower, headway_s=spec.target_headway_s)
-    return drivers.make_driver("lead", spec.lead, control_timestep_s=spec.control_timestep_s)
+    return drivers.make_driver("lead", spec.lead, control_timestep_s=spec.control_timestep_s,
+                               speed_range_mps=spec.lead_speed_mps)
 
 
 @dataclasses.dataclass(frozen=True)

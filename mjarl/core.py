@@ -220,7 +220,6 @@ class WorldBatch:
             userdata=self.batch.bind("userdata"), sensordata=self.batch.bind("sensordata"),
             dof_frictionloss=self.batch.expand("dof_frictionloss"),
             pair_friction=self.batch.expand("pair_friction"))
-        self._warnings = self.batch.bind("warning") if "warning" in mujoco.batch.DATA_FIELDS else None
 
     def reset(self, rows, start: EpisodeStart) -> Observation:
         """Start new episodes in the worlds `rows` (indices); other worlds are untouched."""
@@ -243,6 +242,10 @@ class WorldBatch:
     def observe(self) -> Observation:
         """Observation of every world at its current state."""
         return observe(self.highway, self.sim, self.spec.control_timestep_s)
+
+    def warning_counts(self) -> np.ndarray:
+        """MuJoCo warnings (instability, contact buffer, ...) raised in each world since its reset, (N,)."""
+        return self.batch.warning[:, :, 1].sum(axis=1)
 
     def get_state(self, world: int) -> np.ndarray:
         """World `world`'s full physics state (mjSTATE_INTEGRATION), for cases and checkpoints."""

@@ -43,7 +43,7 @@ class ReferenceFollower:
         accel = self.gap_gain_per_s2 * spacing_error + self.speed_gain_per_s * obs.relative_speed_mps
         closing = np.maximum(-obs.relative_speed_mps, 0.0)
         room = np.maximum(obs.gap_m - self.margin_m, 0.1)
-        emergency = -(closing**2) / (2.0 * room)
+        emergency = np.where(closing > 0, -(closing**2) / (2.0 * room), np.inf)
         return np.minimum(accel, emergency)
 
 
@@ -52,15 +52,17 @@ class ScriptedLead:
     """Naturalistic lead driving with emergency manoeuvres, random per world and reproducible by seed.
 
     The lead holds a piecewise-constant acceleration: each segment picks cruising (a = 0, 3-10 s), a
-    gentle speed change (a in [-2, 1.5] m/s^2, 2-6 s) or, with probability `emergency_probability`, an
-    emergency brake (a in [-6, -4] m/s^2, 1-3 s). The task's speed range clips it (see
-    mjarl.core.limit_lead_accel), so a long brake ends at the minimum speed.
+    speed change towards a target speed drawn uniformly from the speed range (|a| in [0.3, 1.5] m/s^2,
+    for as long as that takes) or, with probability `emergency_probability`, an emergency brake
+    (a in [-6, -4] m/s^2, 1-3 s). The task's speed range also clips it (mjarl.core.limit_lead_accel).
     """
 
     emergency_probability: float = 0.1
     """Chance that a new segment is an emergency brake."""
     cruise_probability: float = 0.35
     """Chance that a new segment is cruising at constant speed."""
+    speed_range_mps: tuple[float, float] = (17.0, 30.0)
+    """Range the speed-change targets are drawn from, m/s (the task's lead speed range)."""
     control_timestep_s: float = 0.04
     name: str = "scripted"
     _accel: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0), repr=False)
@@ -80,7 +82,7 @@ class ScriptedLead:
             self._accel[row] = 0.0
             self._steps_left[row] = 0
 
-    def _new_segment(self, row: int) -> None:
+    def _new_segment(self, row: int, speed_mps: float) -> None:
         rng = self._rngs[row]
         u = rng.random()
         if u < self.emergency_probability:
@@ -88,14 +90,16 @@ class ScriptedLead:
         elif u < self.emergency_probability + self.cruise_probability:
             accel, seconds = 0.0, rng.uniform(3.0, 10.0)
         else:
-            accel, seconds = rng.uniform(-2.0, 1.5), rng.uniform(2.0, 6.0)
+            target, magnitude = rng.uniform(*self.speed_range_mps), rng.uniform(0.3, 1.5)
+            accel = float(np.copysign(magnitude, target - speed_mps))
+            seconds = abs(target - speed_mps) / magnitude
         self._accel[row] = accel
         self._steps_left[row] = max(1, int(round(seconds / self.control_timestep_s)))
 
     def act(self, obs: Observation) -> np.ndarray:
         """Desired lead acceleration for every world, m/s^2."""
         for row in np.flatnonzero(self._steps_left[: len(obs.gap_m)] <= 0):
-            self._new_segment(row)
+            self._new_segment(row, float(obs.lead_speed_mps[row]))
         self._steps_left -= 1
         return self._accel[: len(obs.gap_m)].copy()
 

@@ -55,13 +55,13 @@ def get_spec(domain_name: str, task_name: str, **overrides) -> _spec.TaskSpec:
     return dataclasses.replace(spec, **overrides) if overrides else spec
 
 
-def parse_task(name: str) -> _spec.TaskSpec:
-    """A spec from "domain/task"."""
+def parse_task(name: str, **overrides) -> _spec.TaskSpec:
+    """A spec from "domain/task", with `overrides` of its fields."""
     domain, sep, task = name.partition("/")
     if not sep:
         raise ValueError(f"task must be given as DOMAIN/TASK, got {name!r}; available: "
                          f"{[f'{d}/{t}' for d, t in ALL_TASKS]}")
-    return get_spec(domain, task)
+    return get_spec(domain, task, **overrides)
 
 
 def load(domain_name: str, task_name: str, task_kwargs: dict | None = None,

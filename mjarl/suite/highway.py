@@ -81,7 +81,8 @@ class HighwayTask(control.Task):
     def action_spec(self, physics):
         """One bounded scalar: the agent car's desired acceleration, m/s^2."""
         lo, hi = self.spec.lead_accel_mps2 if self.spec.agent == "lead" else self.spec.follower_accel_mps2
-        return specs.BoundedArray((1,), np.float64, lo, hi, name=f"{self.spec.agent}_accel_mps2")
+        return specs.BoundedArray((1,), np.float64, np.array([lo]), np.array([hi]),
+                                  name=f"{self.spec.agent}_accel_mps2")
 
     def initialize_episode(self, physics: HighwayPhysics):
         """Draw friction and start speed; place the cars (the state was just reset)."""

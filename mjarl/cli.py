@@ -1,0 +1,99 @@
+"""The `mjarl` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+
+def _cmd_tasks(args) -> int:
+    from mjarl import suite
+
+    for domain, task in suite.ALL_TASKS:
+        spec = suite.get_spec(domain, task)
+        tags = ",".join(spec.tags)
+        print(f"{spec.full_name:<26} agent={spec.agent:<8} tags={tags:<18} {spec.description}")
+    return 0
+
+
+def drive(task: str, seconds: float, seed: int, progress: bool = True) -> dict:
+    """One episode of `task` with the built-in drivers in both seats (reference follower, scripted lead).
+
+    Returns a summary: friction, start speed, min and mean t_h, min gap, max closing speed, collision
+    (and its time), simulated seconds.
+    """
+    import dataclasses
+
+    from tqdm import tqdm
+
+    from mjarl import suite
+    from mjarl.arena import Arena, other_driver
+
+    if not (np.isfinite(seconds) and seconds > 0):
+        raise ValueError(f"--seconds must be a positive number, got {seconds}")
+    spec = suite.parse_task(task)
+    spec = dataclasses.replace(spec, episode_s=min(seconds, spec.episode_s))
+    arena = Arena(spec, 1, seed=seed)
+    # The agent's seat gets the built-in driver of that car too.
+    seat = dataclasses.replace(spec, agent="follower" if spec.agent == "lead" else "lead")
+    agent = other_driver(seat)
+    obs = arena.reset()
+    agent.reset(np.array([0]), [np.random.default_rng([seed, 7])])
+    min_th, sum_th, min_gap, max_closing, steps, collision_t = np.inf, 0.0, np.inf, 0.0, 0, None
+    for _ in tqdm(range(spec.episode_steps), desc=spec.full_name, unit="step", disable=not progress,
+                  leave=False):
+        step = arena.step(agent.act(obs))
+        obs = step.obs
+        steps += 1
+        min_th = min(min_th, obs.headway_s[0])
+        sum_th += obs.headway_s[0]
+        min_gap = min(min_gap, obs.gap_m[0])
+        max_closing = max(max_closing, -obs.relative_speed_mps[0])
+        if step.terminated[0]:
+            collision_t = steps * spec.control_timestep_s
+            break
+        if step.truncated[0]:
+            break
+    return {"task": spec.full_name, "seed": seed, "friction": float(obs.friction[0]),
+            "start_speed_mps": float(arena.start_speed_mps[0]), "simulated_s": steps * spec.control_timestep_s,
+            "min_headway_s": float(min_th), "mean_headway_s": sum_th / max(steps, 1),
+            "min_gap_m": float(min_gap), "max_closing_speed_mps": float(max_closing),
+            "collision": collision_t is not None, "collision_time_s": collision_t}
+
+
+def _cmd_drive(args) -> int:
+    summary = drive(args.task, args.seconds, args.seed, progress=not args.quiet)
+    for key, value in summary.items():
+        print(f"{key:<22} {value:.3f}" if isinstance(value, float) else f"{key:<22} {value}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
+    parser = argparse.ArgumentParser(prog="mjarl", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("tasks", help="list the tasks as DOMAIN/TASK")
+    p.set_defaults(func=_cmd_tasks)
+    p = sub.add_parser("drive", help="one episode with the reference follower behind a scripted lead")
+    p.add_argument("task", metavar="DOMAIN/TASK")
+    p.add_argument("--seconds", type=float, default=300.0, help="simulated seconds (default: 300)")
+    p.add_argument("--seed", type=int, default=0, help="seed of friction, start and lead script")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_drive)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `mjarl` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as exc:
+        print(f"mjarl {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
