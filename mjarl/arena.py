@@ -12,7 +12,7 @@ import dataclasses
 import numpy as np
 
 from mjarl import drivers
-from mjarl.core import EpisodeStart, Observation, WorldBatch, reward
+from mjarl.core import EpisodeStart, Observation, WorldBatch, check_accel, reward
 from mjarl.spec import TaskSpec
 from mjarl.vehicle import UD_ACCEL_CMD, ControllerConfig
 
@@ -83,7 +83,8 @@ class Arena:
 
     def step(self, agent_accel_mps2) -> Step:
         """Advance every world one control step; the agent's car gets `agent_accel_mps2`, shape (N,)."""
-        other = self.driver.act(self.obs)
+        agent_accel_mps2 = check_accel(agent_accel_mps2, self.num_worlds, f"{self.spec.agent} acceleration")
+        other = self.driver.act(self.obs)  # after validation: a refused action must not advance it
         lead, follower = (agent_accel_mps2, other) if self.spec.agent == "lead" else (other, agent_accel_mps2)
         self.obs = self.worlds.step(lead, follower)
         self.episode_step += 1

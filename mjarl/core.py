@@ -16,8 +16,14 @@ import mujoco.batch
 import numpy as np
 
 from mjarl.spec import TaskSpec
-from mjarl.vehicle import (UD_ACCEL_CMD, UD_SPEED_START, ControllerConfig, HighwayModel, apply_controller,
-                           load_highway)
+from mjarl.vehicle import (
+    UD_ACCEL_CMD,
+    UD_SPEED_START,
+    ControllerConfig,
+    HighwayModel,
+    apply_controller,
+    load_highway,
+)
 
 HEADWAY_SPEED_FLOOR_MPS = 0.5
 """t_h = gap / max(v_f, this): keeps t_h finite and continuous for a stopped or reversing follower."""

@@ -37,7 +37,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from mjarl.arena import Arena, Step
-from mjarl.core import HEADWAY_MAX_S, Observation
+from mjarl.core import HEADWAY_MAX_S, Observation, check_accel
 from mjarl.spec import TaskSpec
 
 OBS_NAMES = ("v_f", "a_f", "v_rel", "t_h")
@@ -91,10 +91,9 @@ class HighwayEnv(gym.Env):
 
     def step(self, action):
         """One 40 ms control step with the agent car's desired acceleration."""
-        action = np.asarray(action, dtype=np.float64).reshape(-1)
-        if action.shape != (1,):
+        if np.size(action) != 1:
             raise ValueError(f"action must have shape (1,), got {np.shape(action)}")
-        # Clipping keeps NaN, which the core rejects before touching the state.
+        action = check_accel(np.reshape(action, 1), 1, f"{self.spec_.agent} acceleration action")
         result = self.arena.step(np.clip(action, self.action_space.low, self.action_space.high))
         info = {k: v[0].item() for k, v in _info(result.obs).items()}
         return (result.obs.agent_vector()[0], float(result.reward[0]), bool(result.terminated[0]),
@@ -132,7 +131,7 @@ class HighwayVectorEnv(VectorEnv):
         actions = np.asarray(actions, dtype=np.float64)
         if actions.shape not in ((self.num_envs,), (self.num_envs, 1)):
             raise ValueError(f"actions must have shape ({self.num_envs}, 1), got {actions.shape}")
-        actions = actions.reshape(self.num_envs)
+        actions = check_accel(actions, self.num_envs, f"{self.spec_.agent} acceleration actions")
         actions = np.clip(actions, self.single_action_space.low[0], self.single_action_space.high[0])
         result: Step = self.arena.step(actions)
         obs_vec, infos = result.obs.agent_vector(), _info(result.obs)

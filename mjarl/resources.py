@@ -7,16 +7,20 @@ from a checkout, an editable install and a wheel, without installing generic top
 
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
+
+_PACKAGE = Path(__file__).resolve().parent
 
 
 def _package_dir(name: str) -> Path:
-    try:
-        return Path(str(resources.files(f"mjarl.{name}")))
-    except ModuleNotFoundError:
-        # Running from a source checkout that was never installed.
-        return Path(__file__).resolve().parent.parent / name
+    installed = _PACKAGE / name  # wheel or plain `pip install .`
+    if installed.is_dir():
+        return installed
+    checkout = _PACKAGE.parent / name  # source checkout or editable install
+    if checkout.is_dir():
+        return checkout
+    raise FileNotFoundError(f"mjarl's {name}/ folder is missing: looked in {installed} and {checkout}; "
+                            "reinstall with `pip install .`")
 
 
 def assets_dir() -> Path:

@@ -1,0 +1,36 @@
+"""A plain (non-editable) install ships the assets and task definitions inside the package and installs
+no generic top-level names: built as a wheel, installed into an empty folder, imported from elsewhere."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.slow
+def test_wheel_install_finds_assets_and_tasks(tmp_path):
+    wheels, target = tmp_path / "wheels", tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", str(REPO), "-w", str(wheels)],
+                   check=True, cwd=tmp_path)
+    wheel = next(wheels.glob("mjarl-*.whl"))
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target),
+                    str(wheel)], check=True, cwd=tmp_path)
+    top_level = sorted(p.name for p in target.iterdir() if not p.name.endswith(".dist-info"))
+    assert top_level == ["bin", "mjarl"] or top_level == ["mjarl"], top_level
+    script = (
+        "import mjarl, mjarl.resources as r, gymnasium as gym\n"
+        "from mjarl import suite\n"
+        "print(mjarl.__file__)\n"
+        "print(r.highway_xml())\n"
+        "env = suite.load('highway', 'attack_17_30', task_kwargs={'random': 0}); env.reset()\n"
+        "print(len(suite.ALL_TASKS), env.step([0.0]).observation['t_h'][0])\n"
+        "gym.make('mjarl/highway-follow_scripted-v0').reset(seed=0)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], check=True, cwd=tmp_path, capture_output=True,
+                         text=True, env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"}).stdout.split("\n")
+    assert out[0].startswith(str(target)), f"imported {out[0]}, not the installed copy"
+    assert out[1] == str(target / "mjarl" / "assets" / "highway.xml")
+    assert out[2].startswith("5 ")
