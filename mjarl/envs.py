@@ -77,9 +77,9 @@ class HighwayEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, task: str | TaskSpec = "highway/attack_17_30", **task_kwargs):
-        self.spec_ = _resolve(task, task_kwargs)
-        self.observation_space, self.action_space = _spaces(self.spec_)
-        self.arena = Arena(self.spec_, 1)
+        self.task_spec = _resolve(task, task_kwargs)
+        self.observation_space, self.action_space = _spaces(self.task_spec)
+        self.arena = Arena(self.task_spec, 1)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start an episode; `seed` reseeds the friction, start and built-in driver draws."""
@@ -93,7 +93,7 @@ class HighwayEnv(gym.Env):
         """One 40 ms control step with the agent car's desired acceleration."""
         if np.size(action) != 1:
             raise ValueError(f"action must have shape (1,), got {np.shape(action)}")
-        action = check_accel(np.reshape(action, 1), 1, f"{self.spec_.agent} acceleration action")
+        action = check_accel(np.reshape(action, 1), 1, f"{self.task_spec.agent} acceleration action")
         result = self.arena.step(np.clip(action, self.action_space.low, self.action_space.high))
         info = {k: v[0].item() for k, v in _info(result.obs).items()}
         return (result.obs.agent_vector()[0], float(result.reward[0]), bool(result.terminated[0]),
@@ -111,10 +111,10 @@ class HighwayVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, task: str | TaskSpec = "highway/attack_17_30", nthread: int = 1,
                  **task_kwargs):
-        self.spec_ = _resolve(task, task_kwargs)
+        self.task_spec = _resolve(task, task_kwargs)
         self.num_envs = int(num_envs)
-        self.arena = Arena(self.spec_, self.num_envs, nthread=nthread)
-        self.single_observation_space, self.single_action_space = _spaces(self.spec_)
+        self.arena = Arena(self.task_spec, self.num_envs, nthread=nthread)
+        self.single_observation_space, self.single_action_space = _spaces(self.task_spec)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
 
@@ -131,7 +131,7 @@ class HighwayVectorEnv(VectorEnv):
         actions = np.asarray(actions, dtype=np.float64)
         if actions.shape not in ((self.num_envs,), (self.num_envs, 1)):
             raise ValueError(f"actions must have shape ({self.num_envs}, 1), got {actions.shape}")
-        actions = check_accel(actions, self.num_envs, f"{self.spec_.agent} acceleration actions")
+        actions = check_accel(actions, self.num_envs, f"{self.task_spec.agent} acceleration actions")
         actions = np.clip(actions, self.single_action_space.low[0], self.single_action_space.high[0])
         result: Step = self.arena.step(actions)
         obs_vec, infos = result.obs.agent_vector(), _info(result.obs)

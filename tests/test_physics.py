@@ -63,9 +63,9 @@ def _yaw_and_lateral(worlds):
 
 @pytest.mark.slow
 def test_300s_cruise_and_random_commands_are_stable(open_spec):
-    """300 s at 35 m/s (world 0) and 300 s of random commands in [-6, 2] at mu 0.4 (world 1): no
+    """At mu 0.4: 300 s at 35 m/s (world 0) and 300 s of random commands in [-6, 2] (world 1): no
     MuJoCo warnings, no sideways or yaw drift, chassis height steady within 1 cm."""
-    worlds = make_worlds(open_spec, [1.0, 0.4], [35.0, 25.0], gap_m=200.0)
+    worlds = make_worlds(open_spec, [0.4, 0.4], [35.0, 25.0], gap_m=200.0)
     rng = np.random.default_rng(0)
     fol, lead = worlds.highway.follower, worlds.highway.lead
     heights = []
@@ -74,7 +74,7 @@ def test_300s_cruise_and_random_commands_are_stable(open_spec):
         if k % 25 == 0:  # a new random command every second, for both cars of world 1
             random_cmd = rng.uniform(-6.0, 2.0, size=2)
         obs = worlds.step([0.0, random_cmd[0]], [0.0, random_cmd[1]])
-        # keep the random driver inside the verified speed range by choosing its next draw's sign
+        # a car that has slowed below 5 m/s gets a random positive command, so it keeps moving
         if obs.lead_speed_mps[1] < 5 or obs.follower_speed_mps[1] < 5:
             random_cmd = np.where([obs.lead_speed_mps[1] < 5, obs.follower_speed_mps[1] < 5],
                                   rng.uniform(0.5, 2.0, 2), random_cmd)

@@ -133,8 +133,7 @@ def test_vector_env_matches_single_envs_and_autoresets():
     vec2 = gym.make_vec("mjarl/highway-attack_17_30-v0", num_envs=2, vectorization_mode="vector_entry_point")
     obs2, _ = vec2.reset(seed=9)
     assert np.array_equal(obs2, obs[:2]), "world i's draws do not depend on N"
-    # Brake the lead as hard as allowed: the reference follower copes, so force an end by time limit
-    # on a short task instead.
+    # End every episode by the time limit of a 10-step task.
     short = gym.make_vec("mjarl/highway-attack_17_30-v0", num_envs=2, vectorization_mode="vector_entry_point",
                          episode_s=0.4)
     short.reset(seed=1)

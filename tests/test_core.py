@@ -1,0 +1,80 @@
+"""The core's definitions against their specification: headway, reward, lead limits, controller."""
+
+import numpy as np
+import pytest
+from conftest import make_worlds
+
+from mjarl import suite
+from mjarl.core import (HEADWAY_MAX_S, HEADWAY_SPEED_FLOOR_MPS, Observation, headway, limit_lead_accel,
+                        reward)
+from mjarl.vehicle import ControllerConfig, apply_controller, load_highway
+
+
+def test_headway_is_gap_over_speed_and_sane_near_standstill():
+    gap = np.array([40.0, 40.0, -0.5, 10.0, 1e6, 10.0])
+    speed = np.array([20.0, 0.0, 20.0, -3.0, 20.0, 0.2])
+    th = headway(gap, speed)
+    assert th[0] == 2.0
+    assert th[1] == 40.0 / HEADWAY_SPEED_FLOOR_MPS, "stopped follower: gap over the speed floor"
+    assert th[3] == th[5] == 10.0 / HEADWAY_SPEED_FLOOR_MPS, "reversing or crawling: the same floor"
+    assert th[2] == 0.0, "overlapping bumpers: no headway left"
+    assert th[4] == HEADWAY_MAX_S
+
+
+def _obs(th, a_f=0.0, collision=False):
+    n = len(th)
+    z = np.zeros(n)
+    return Observation(z + 20, z + a_f, z, np.asarray(th) * 20, np.asarray(th, float), z + 20, z, z + 0.7,
+                       np.full(n, collision))
+
+
+def test_adversary_reward_is_capped_inverse_headway():
+    spec = suite.get_spec("highway", "attack_17_30")
+    np.testing.assert_allclose(reward(spec, _obs([2.0, 0.5, 0.001, 0.0])), [0.5, 2.0, 100.0, 100.0])
+
+
+def test_follower_reward_peaks_at_target_and_penalises_collision_and_harshness():
+    spec = suite.get_spec("highway", "follow_scripted")
+    r = reward(spec, _obs([1.0, 1.5, 2.0, 2.5, 4.0]))
+    assert np.argmax(r) == 2 and r[2] == 1.0
+    assert reward(spec, _obs([2.0], a_f=5.0))[0] == pytest.approx(1.0 - 0.25)
+    assert reward(spec, _obs([2.0], collision=True))[0] == pytest.approx(-9.0)
+
+
+def test_lead_limits_clip_acceleration_and_keep_speed_in_range():
+    spec = suite.get_spec("highway", "attack_17_30")  # [17, 30] m/s, [-6, 2] m/s^2
+    a = limit_lead_accel(spec, np.array([-9.0, 5.0, -6.0, 2.0, -6.0]), np.array([25.0, 25.0, 17.1, 29.98, 17.0]))
+    np.testing.assert_allclose(a, [-6.0, 2.0, -2.5, 0.5, 0.0])
+
+
+def test_lead_never_leaves_its_speed_range_under_full_commands():
+    """Commanding -6 then +2 for long: the lead settles on the range ends, its position stays continuous."""
+    spec = suite.get_spec("highway", "attack_17_30")
+    worlds = make_worlds(spec, [1.0], 20.0)
+    lead = worlds.highway.lead
+    speeds, xs = [], []
+    for k in range(600):
+        obs = worlds.step([-6.0 if k < 300 else 2.0], [0.0])
+        speeds.append(obs.lead_speed_mps[0])
+        xs.append(worlds.sim.qpos[0, lead.qpos_x])
+    speeds = np.array(speeds)
+    assert speeds.min() > 17.0 - 0.05 and speeds.max() < 30.0 + 0.05
+    assert speeds[299] == pytest.approx(17.0, abs=0.05) and speeds[-1] == pytest.approx(30.0, abs=0.05)
+    assert np.max(np.diff(xs)) < 30.1 * 0.04 + 1e-6, "no jumps: speed limits act through acceleration"
+
+
+def test_controller_writes_drive_torque_or_split_brake_friction():
+    hm = load_highway()
+    car = hm.follower
+    ctrl = np.zeros((2, hm.model.nu))
+    friction = np.zeros((2, hm.model.nv))
+    config = ControllerConfig()
+    applied = apply_controller(car, np.array([2.0, -20.0]), ctrl, friction, config)
+    assert applied.tolist() == [2.0, -config.max_decel_mps2]
+    np.testing.assert_allclose(ctrl[0, car.actuators], car.effective_mass_kg * 2.0 * car.wheel_radius_m / 4)
+    assert np.all(friction[0] == 0) and np.all(ctrl[1] == 0)
+    brake = friction[1, car.wheel_qvel]
+    total = car.effective_mass_kg * config.max_decel_mps2 * car.wheel_radius_m
+    assert brake.sum() == pytest.approx(total) and brake[:2].sum() == pytest.approx(0.6 * total)
+    assert np.all(friction[1, hm.lead.wheel_qvel] == 0), "only the addressed car's wheels"
+    assert car.effective_mass_kg == pytest.approx(1500 + 4 * 0.4 * 25 * 0.3**2 / 0.3**2)
