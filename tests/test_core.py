@@ -5,8 +5,7 @@ import pytest
 from conftest import make_worlds
 
 from mjarl import suite
-from mjarl.core import (HEADWAY_MAX_S, HEADWAY_SPEED_FLOOR_MPS, Observation, headway, limit_lead_accel,
-                        reward)
+from mjarl.core import HEADWAY_MAX_S, HEADWAY_SPEED_FLOOR_MPS, Observation, headway, limit_lead_accel, reward
 from mjarl.vehicle import ControllerConfig, apply_controller, load_highway
 
 
