@@ -42,6 +42,7 @@ def test_drive_acceleration_follows_command(open_spec, speed_mps):
     worlds = make_worlds(open_spec, [0.4, 1.0], speed_mps)
     accels = np.array([worlds.step(np.zeros(2), np.full(2, 2.0)).follower_accel_mps2 for _ in range(25)])
     achieved = (worlds.observe().follower_speed_mps - speed_mps) / (25 * open_spec.control_timestep_s)
+    print(f"+2 m/s^2 at {speed_mps} m/s, mu 0.4 / 1.0: achieved {achieved}")
     np.testing.assert_allclose(achieved, 2.0, rtol=0.05)
     np.testing.assert_allclose(accels[5:], 2.0, rtol=0.05)
 
@@ -81,6 +82,7 @@ def test_300s_cruise_and_random_commands_are_stable(open_spec):
         heights.append(worlds.sim.qpos[:, [fol.qpos_z, lead.qpos_z]].copy())
         assert not obs.collision.any()
     heights = np.array(heights)
+    print("chassis height range (m), [world, car]:", np.ptp(heights, axis=0), "warnings:", worlds.warning_counts())
     assert worlds.warning_counts().tolist() == [0, 0]
     assert np.ptp(heights, axis=0).max() < 0.01, f"chassis height range {np.ptp(heights, axis=0)} m"
     assert np.isclose(obs.follower_speed_mps[0], 35.0, atol=1e-3), "cruise holds its speed"
@@ -111,6 +113,8 @@ def test_collision_reported_within_one_control_step_of_bumpers_meeting(open_spec
             penetration = -obs.gap_m[0]
             break
     assert first_overlap is not None and first_report is not None
+    print(f"bumpers meet in step {first_overlap}, sensor reports in step {first_report}, "
+          f"penetration {penetration:.4f} m at closing speed {closing:.2f} m/s")
     assert first_report - first_overlap in (0, 1), (first_overlap, first_report)
     assert 0 <= penetration <= closing * dt + 1e-9
     assert first_overlap * dt == pytest.approx(20.0 / 15.0, abs=dt + 1e-9), "coasting at constant speed"
