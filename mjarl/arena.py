@@ -11,7 +11,7 @@ import dataclasses
 
 import numpy as np
 
-from mjarl import drivers
+from mjarl import drivers, followers
 from mjarl.core import EpisodeStart, Observation, WorldBatch, check_accel, reward
 from mjarl.spec import TaskSpec
 from mjarl.vehicle import UD_ACCEL_CMD, ControllerConfig
@@ -31,10 +31,11 @@ def world_generators(seed: int | None, world: int) -> tuple[np.random.Generator,
 
 
 def other_driver(spec: TaskSpec):
-    """The built-in driver of the car the agent does not drive."""
+    """The built-in driver of the car the agent does not drive (a follower comes guarded)."""
     if spec.agent == "lead":
-        return drivers.make_driver("follower", spec.follower, headway_s=spec.target_headway_s)
-    return drivers.make_driver("lead", spec.lead, control_timestep_s=spec.control_timestep_s,
+        kwargs = {"headway_s": spec.target_headway_s} if spec.follower == "reference" else {}
+        return followers.load(spec.follower, **kwargs)
+    return drivers.make_lead(spec.lead, control_timestep_s=spec.control_timestep_s,
                                speed_range_mps=spec.lead_speed_mps)
 
 
@@ -44,7 +45,7 @@ class Step:
 
     obs: Observation
     reward: np.ndarray
-    terminated: np.ndarray  # collision
+    terminated: np.ndarray  # collision, or the built-in follower under test failed (NaN output)
     truncated: np.ndarray  # time limit without collision
     lead_cmd_mps2: np.ndarray  # commands after the task's limits, as applied
     follower_cmd_mps2: np.ndarray
@@ -89,6 +90,8 @@ class Arena:
         self.obs = self.worlds.step(lead, follower)
         self.episode_step += 1
         terminated = self.obs.collision.copy()
+        if isinstance(self.driver, followers.GuardedFollower):
+            terminated |= self.driver.failed
         truncated = (self.episode_step >= self.spec.episode_steps) & ~terminated
         ud = self.worlds.sim.userdata
         return Step(obs=self.obs, reward=reward(self.spec, self.obs), terminated=terminated,

@@ -108,9 +108,8 @@ FOLLOWERS = {"reference": ReferenceFollower}
 LEADS = {"scripted": ScriptedLead}
 
 
-def make_driver(kind: str, name: str, **kwargs):
-    """A fresh driver by registry name; `kind` is "follower" or "lead"."""
-    registry = FOLLOWERS if kind == "follower" else LEADS
-    if name not in registry:
-        raise ValueError(f"unknown {kind} {name!r}; available: {sorted(registry)}")
-    return registry[name](**kwargs)
+def make_lead(name: str, **kwargs):
+    """A fresh built-in lead driver by registry name (followers: `mjarl.followers.load`)."""
+    if name not in LEADS:
+        raise ValueError(f"unknown lead {name!r}; available: {sorted(LEADS)}")
+    return LEADS[name](**kwargs)

@@ -95,7 +95,7 @@ def test_bad_controller_and_spec_values():
         dataclasses.replace(spec, agent="pedestrian")
     with pytest.raises(ValueError, match="num_worlds must be a positive integer, got 0"):
         WorldBatch(spec, 0)
-    with pytest.raises(ValueError, match="unknown follower 'il'; available: \\['reference'\\]"):
+    with pytest.raises(ValueError, match=r"unknown follower 'il'; use one of \['reference'\]"):
         suite.load("highway", "attack_17_30", task_kwargs={"follower": "il"})
 
 

@@ -1,0 +1,114 @@
+"""The follower interface: built-in, TorchScript and module:factory followers, and their failures."""
+
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from mjarl import followers, suite
+from mjarl.arena import Arena
+
+
+class _HeadwayNet(torch.nn.Module):
+    """a = 0.2 (x_rel - 2 v_f) + 0.8 v_rel, written on [v_f, a_f, v_rel, t_h]: x_rel = t_h v_f."""
+
+    def forward(self, obs):
+        v_f, v_rel, t_h = obs[:, 0], obs[:, 2], obs[:, 3]
+        return 0.2 * (t_h * v_f - 2.0 * v_f) + 0.8 * v_rel
+
+
+def _attack_with(follower_name, steps=200, seed=0):
+    spec = suite.get_spec("highway", "attack_17_30", follower=follower_name)
+    arena = Arena(spec, 3, seed=seed)
+    arena.reset()
+    for k in range(steps):
+        result = arena.step(np.full(3, -6.0 if k < 100 else 1.0))
+    return arena, result
+
+
+def test_torchscript_follower_drives_the_follower_seat(tmp_path):
+    path = tmp_path / "headway.pt"
+    torch.jit.script(_HeadwayNet()).save(str(path))
+    arena, result = _attack_with(str(path))
+    assert arena.driver.name == "headway.pt"
+    obs = result.obs
+    expected = 0.2 * (obs.gap_m - 2.0 * obs.follower_speed_mps) + 0.8 * obs.relative_speed_mps
+    np.testing.assert_allclose(arena.driver.act(obs), expected, rtol=1e-5, atol=1e-4)
+    assert not result.terminated.any(), "a sane headway controller survives a -6 m/s^2 brake of 4 s"
+
+
+class _Factory:
+    name = "module-factory"
+
+    def __init__(self):
+        self.resets = 0
+
+    def reset(self, rows, rngs):
+        self.resets += len(rows)
+
+    def act(self, obs):
+        return np.full(len(obs.gap_m), -1.0)
+
+
+def make_follower():
+    """Used as tests.test_followers:make_follower."""
+    return _Factory()
+
+
+def test_module_factory_follower(monkeypatch):
+    monkeypatch.syspath_prepend(str(__import__("pathlib").Path(__file__).parent))
+    arena, result = _attack_with("test_followers:make_follower", steps=5)
+    assert arena.driver.inner.resets == 3
+    np.testing.assert_allclose(result.follower_cmd_mps2, -1.0)
+
+
+class _Broken:
+    name = "broken"
+
+    def __init__(self, output):
+        self.output = output
+
+    def reset(self, rows, rngs):
+        pass
+
+    def act(self, obs):
+        return self.output(len(obs.gap_m))
+
+
+def test_nan_output_is_a_failure_of_that_world_not_a_crash():
+    guarded = followers.GuardedFollower(_Broken(lambda n: np.array([0.5, np.nan, np.inf][:n])))
+    arena = Arena(suite.get_spec("highway", "attack_17_30"), 3, seed=0)
+    arena.driver = guarded
+    arena.reset()
+    result = arena.step(np.zeros(3))
+    assert guarded.failed.tolist() == [False, True, True]
+    assert result.terminated.tolist() == [False, True, True]
+    assert result.follower_cmd_mps2[1] == guarded.fallback_accel_mps2
+    arena.reset([1, 2])
+    assert guarded.failed.tolist() == [False, False, False]
+
+
+def test_wrong_output_shape_is_a_clear_error():
+    guarded = followers.GuardedFollower(_Broken(lambda n: np.zeros((n, 2))))
+    arena = Arena(suite.get_spec("highway", "attack_17_30"), 3, seed=0)
+    arena.driver = guarded
+    arena.reset()
+    with pytest.raises(followers.FollowerError, match=r"'broken' returned shape \(3, 2\) for 3 worlds"):
+        arena.step(np.zeros(3))
+
+
+def test_missing_truncated_or_foreign_files_are_clear_errors(tmp_path):
+    with pytest.raises(followers.FollowerError, match="does not exist"):
+        followers.load(str(tmp_path / "nope.pt"))
+    good = tmp_path / "good.pt"
+    torch.jit.script(_HeadwayNet()).save(str(good))
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(good.read_bytes()[:200])
+    with pytest.raises(followers.FollowerError, match="is not a loadable TorchScript module"):
+        followers.load(str(truncated))
+    with pytest.raises(followers.FollowerError, match="cannot import follower factory 'no_such_module:f'"):
+        followers.load("no_such_module:f")
+    with pytest.raises(followers.FollowerError, match="unknown follower 'il'"):
+        followers.load("il")
+    assert "no_such_module" not in sys.modules
