@@ -70,6 +70,15 @@ def _cmd_drive(args) -> int:
     return 0
 
 
+def _cmd_drive_test(args) -> int:
+    from mjarl import drive_test
+
+    result = drive_test.run(args.follower, args.hours, seed=args.seed, worlds=args.worlds,
+                            progress=not args.quiet)
+    print(result.table())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="mjarl", description=__doc__)
@@ -82,6 +91,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of friction, start and lead script")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_drive)
+    p = sub.add_parser("drive-test", help="the paper's scripted driving test (Table IV) of a follower")
+    p.add_argument("follower", metavar="FOLLOWER",
+                   help="reference, a TorchScript file (*.pt) or package.module:factory")
+    p.add_argument("--hours", type=float, default=10.0, help="simulated hours in total (default: 10)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--worlds", type=int, default=64, help="worlds stepped together (default: 64)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_drive_test)
     return parser
 
 

@@ -147,6 +147,9 @@ def load_domain(path: Path) -> dict[str, TaskSpec]:
     fields = {f.name for f in dataclasses.fields(TaskSpec)}
     specs = {}
     for name, overrides in table.get("task", {}).items():
+        overrides = dict(overrides)
+        if "friction_grid" in overrides:
+            overrides["friction_values"] = friction_grid(**overrides.pop("friction_grid"))
         values = {**defaults, **overrides, "domain": path.stem, "name": name}
         unknown = sorted(set(values) - fields)
         if unknown:

@@ -112,3 +112,16 @@ def test_missing_truncated_or_foreign_files_are_clear_errors(tmp_path):
     with pytest.raises(followers.FollowerError, match="unknown follower 'il'"):
         followers.load("il")
     assert "no_such_module" not in sys.modules
+
+
+def test_short_drive_test_is_deterministic_by_seed():
+    from mjarl import drive_test
+
+    a = drive_test.run("reference", hours=0.02, seed=4, worlds=4, progress=False)
+    b = drive_test.run("reference", hours=0.02, seed=4, worlds=4, progress=False)
+    c = drive_test.run("reference", hours=0.02, seed=5, worlds=4, progress=False)
+    assert a == b and a != c
+    assert a.simulated_hours == pytest.approx(0.02, abs=4 * 0.04 / 3600)
+    assert a.min_gap_m <= a.mean_gap_m and a.min_headway_s <= a.mean_headway_s
+    with pytest.raises(ValueError, match="hours must be a positive number, got -1"):
+        drive_test.run("reference", hours=-1)
