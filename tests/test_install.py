@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from mjarl import suite
+
 REPO = Path(__file__).resolve().parent.parent
 
 
@@ -33,4 +35,4 @@ def test_wheel_install_finds_assets_and_tasks(tmp_path):
                          text=True, env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"}).stdout.split("\n")
     assert out[0].startswith(str(target)), f"imported {out[0]}, not the installed copy"
     assert out[1] == str(target / "mjarl" / "assets" / "highway.xml")
-    assert out[2].startswith("5 ")
+    assert out[2].split()[0] == str(len(suite.ALL_TASKS)), "every task definition was installed"
