@@ -125,3 +125,12 @@ def test_short_drive_test_is_deterministic_by_seed():
     assert a.min_gap_m <= a.mean_gap_m and a.min_headway_s <= a.mean_headway_s
     with pytest.raises(ValueError, match="hours must be a positive number, got -1"):
         drive_test.run("reference", hours=-1)
+
+
+def test_dm_control_view_ends_the_episode_when_its_follower_fails():
+    env = suite.load("highway", "attack_17_30", task_kwargs={"random": 0})
+    env.reset()
+    env.task.driver = followers.GuardedFollower(_Broken(lambda n: np.full(n, np.nan)))
+    env.task.driver.reset(np.array([0]), [None])
+    ts = env.step([0.0])
+    assert ts.last() and ts.discount == 0.0

@@ -13,6 +13,7 @@ from dm_env import specs
 
 from mjarl import core
 from mjarl.arena import other_driver, world_generators
+from mjarl.followers import GuardedFollower
 from mjarl.spec import TaskSpec
 from mjarl.vehicle import ControllerConfig, HighwayModel, load_highway
 
@@ -113,5 +114,7 @@ class HighwayTask(control.Task):
         return float(core.reward(self.spec, physics.observation())[0])
 
     def get_termination(self, physics: HighwayPhysics):
-        """Discount 0 on collision; the time limit is the Environment's."""
-        return 0.0 if physics.collided() else None
+        """Discount 0 on collision or a failed (NaN-emitting) built-in follower; the time limit is the
+        Environment's."""
+        failed = isinstance(self.driver, GuardedFollower) and bool(self.driver.failed.any())
+        return 0.0 if physics.collided() or failed else None
