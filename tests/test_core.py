@@ -77,3 +77,21 @@ def test_controller_writes_drive_torque_or_split_brake_friction():
     assert brake.sum() == pytest.approx(total) and brake[:2].sum() == pytest.approx(0.6 * total)
     assert np.all(friction[1, hm.lead.wheel_qvel] == 0), "only the addressed car's wheels"
     assert car.effective_mass_kg == pytest.approx(1500 + 4 * 0.4 * 25 * 0.3**2 / 0.3**2)
+
+
+def test_every_model_element_is_named():
+    """House rule 1: bodies, joints, geoms, sites, actuators, pairs, sensors, lights, cameras, materials
+    and textures all carry names (ids are resolved by name, never hard-coded)."""
+    import mujoco
+
+    model = load_highway().model
+    counts = {mujoco.mjtObj.mjOBJ_JOINT: model.njnt, mujoco.mjtObj.mjOBJ_GEOM: model.ngeom,
+              mujoco.mjtObj.mjOBJ_SITE: model.nsite, mujoco.mjtObj.mjOBJ_ACTUATOR: model.nu,
+              mujoco.mjtObj.mjOBJ_PAIR: model.npair, mujoco.mjtObj.mjOBJ_SENSOR: model.nsensor,
+              mujoco.mjtObj.mjOBJ_LIGHT: model.nlight, mujoco.mjtObj.mjOBJ_CAMERA: model.ncam,
+              mujoco.mjtObj.mjOBJ_MATERIAL: model.nmat, mujoco.mjtObj.mjOBJ_TEXTURE: model.ntex}
+    unnamed = [(kind.name, i) for kind, n in counts.items() for i in range(n) if not mujoco.mj_id2name(model, kind, i)]
+    unnamed += [("mjOBJ_BODY", i) for i in range(1, model.nbody)
+                if not mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, i)]
+    assert not unnamed
+    assert model.npair == 9 and model.nu == 8
