@@ -79,6 +79,28 @@ def _cmd_drive_test(args) -> int:
     return 0
 
 
+def _cmd_train_follower(args) -> int:
+    import dataclasses
+    import json
+
+    if args.kind == "il":
+        from mjarl.train_il import ILConfig as Config
+        from mjarl.train_il import train
+    else:
+        from mjarl.train_rl import RLConfig as Config
+        from mjarl.train_rl import train
+    overrides = {}
+    for item in args.set or []:
+        key, sep, value = item.partition("=")
+        fields = {f.name: f.type for f in dataclasses.fields(Config)}
+        if not sep or key not in fields:
+            raise ValueError(f"--set takes KEY=VALUE with KEY one of {sorted(fields)}, got {item!r}")
+        overrides[key] = json.loads(value)
+    card = train(Config(seed=args.seed, **overrides), args.out, progress=not args.quiet)
+    print(f"wrote {args.out}/{card['weights_file']} sha256 {card['sha256']}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="mjarl", description=__doc__)
@@ -99,6 +121,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--worlds", type=int, default=64, help="worlds stepped together (default: 64)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_drive_test)
+    p = sub.add_parser("train-follower", help="train the IL or RL follower (the shipped weights' recipe)")
+    p.add_argument("kind", choices=["il", "rl"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="output folder; rerunning with it resumes")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a recipe field (JSON value), e.g. --set epochs=5; repeatable")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_cmd_train_follower)
     return parser
 
 

@@ -167,12 +167,14 @@ class EpisodeStart:
     def draw(cls, spec: TaskSpec, rngs: list[np.random.Generator]) -> EpisodeStart:
         """One draw per generator (one generator per world, so worlds stay independent of N)."""
         v_lo, v_hi = spec.start_speed_mps
-        friction, speed = [], []
+        h, spread = spec.initial_headway_s, spec.initial_headway_spread_s
+        friction, speed, headway = [], [], []
         for rng in rngs:
             friction.append(spec.friction_values[rng.integers(len(spec.friction_values))])
             speed.append(rng.uniform(v_lo, v_hi))
+            headway.append(rng.uniform(h - spread, h + spread) if spread > 0 else h)
         speed = np.array(speed)
-        return cls(friction=np.array(friction), speed_mps=speed, gap_m=spec.initial_headway_s * speed)
+        return cls(friction=np.array(friction), speed_mps=speed, gap_m=np.array(headway) * speed)
 
     def __post_init__(self):
         bad = ~((self.friction > 0) & (self.friction <= 2))

@@ -6,6 +6,8 @@ worlds `rows`, and `act(obs)` which returns the desired acceleration in m/s^2 fo
 understands:
 
 - `reference`: the built-in constant-time-headway controller (`mjarl.drivers.ReferenceFollower`);
+- `il`, `rl`: the shipped imitation-learning and RL followers (`mjarl/weights/`, trained by
+  `mjarl train-follower`);
 - a path to a TorchScript file (`*.pt`, `torch.jit.save`): a module mapping float32 (N, 4)
   `[v_f, a_f, v_rel, t_h]` to (N,) or (N, 1) desired accelerations, called without gradients;
 - `package.module:factory`: an importable callable returning an object with `reset` and `act`.
@@ -118,13 +120,92 @@ class GuardedFollower:
         return accel
 
 
+class ILFollower:
+    """The imitation-learning follower: `ILNet` on [v_f, v_rel, t_h] (stateless)."""
+
+    def __init__(self, path: str | Path | None = None):
+        import torch
+
+        from mjarl import nets, weights
+
+        path = Path(path) if path else weights.SHIPPED / "il.pt"
+        self.net = nets.ILNet()
+        self.card = weights.load(self.net, path)
+        self.net.eval()
+        self.name = f"il@{self.card['sha256'][:12]}"
+        self._torch = torch
+
+    def reset(self, rows, rngs) -> None:
+        """Stateless: nothing to reset."""
+
+    def act(self, obs: Observation) -> np.ndarray:
+        """Desired accelerations, m/s^2."""
+        x = np.stack([obs.follower_speed_mps, obs.relative_speed_mps, obs.headway_s], axis=1).astype(np.float32)
+        with self._torch.no_grad():
+            return self.net(self._torch.from_numpy(x)).numpy().astype(np.float64)
+
+
+class RLFollower:
+    """The RL follower: the A2C actor's mean action, with an LSTM state per world."""
+
+    def __init__(self, path: str | Path | None = None):
+        import torch
+
+        from mjarl import nets, weights
+
+        path = Path(path) if path else weights.SHIPPED / "rl.pt"
+        card_path = path.with_suffix(".json")
+        hidden, lstm = 50, 16
+        if card_path.is_file():
+            import json
+
+            card = json.loads(card_path.read_text())
+            hidden, lstm = int(card.get("hidden", 50)), int(card.get("lstm", 16))
+        self.actor = nets.Actor(4, hidden, lstm)
+        self.card = weights.load(self.actor, path)
+        self.actor.eval()
+        self.low, self.high = self.card["action_range_mps2"]
+        self.name = f"rl@{self.card['sha256'][:12]}"
+        self._torch = torch
+        self.state = self.actor.initial_state(0)
+
+    def reset(self, rows, rngs) -> None:
+        """Zero the LSTM state of worlds `rows` (growing it to fit)."""
+        rows = np.asarray(rows)
+        h, c = self.state
+        need = int(rows.max()) + 1 if len(rows) else 0
+        if need > h.shape[1]:
+            grow = self.actor.initial_state(need - h.shape[1])
+            h, c = self._torch.cat([h, grow[0]], 1), self._torch.cat([c, grow[1]], 1)
+        h[:, rows], c[:, rows] = 0.0, 0.0
+        self.state = (h, c)
+
+    def act(self, obs: Observation) -> np.ndarray:
+        """Desired accelerations, m/s^2 (mean action, no exploration noise)."""
+        from mjarl.a2c import normalised_to_accel
+        from mjarl.nets import scale_obs
+
+        n = len(obs.gap_m)
+        x = scale_obs(self._torch.from_numpy(obs.agent_vector()))[None]
+        with self._torch.no_grad():
+            mu, _, (h, c) = self.actor(x, (self.state[0][:, :n], self.state[1][:, :n]))
+        self.state[0][:, :n], self.state[1][:, :n] = h, c
+        return normalised_to_accel(mu[0].numpy().astype(np.float64), self.low, self.high)
+
+
+TRAINED = {"il": ILFollower, "rl": RLFollower}
+
+
 def load(name: str, **kwargs) -> GuardedFollower:
     """A follower by name (see the module docstring), guarded."""
     if name in FOLLOWERS:
         return GuardedFollower(FOLLOWERS[name](**kwargs))
+    if name in TRAINED:
+        return GuardedFollower(TRAINED[name]())
     if name.endswith((".pt", ".pth", ".ts")) or Path(name).suffix:
         return GuardedFollower(TorchScriptFollower(name))
     if ":" in name:
         return GuardedFollower(_from_factory(name))
-    raise FollowerError(f"unknown follower {name!r}; use one of {sorted(FOLLOWERS)}, a TorchScript file "
+    raise FollowerError(f"unknown follower {name!r}; use one of {sorted(FOLLOWERS) + sorted(TRAINED)}, "
+                        "a TorchScript file "
                         "(*.pt) or package.module:factory")

@@ -61,6 +61,8 @@ class TaskSpec:
     """Range both cars start at, m/s, drawn uniformly per episode; None means the lead speed range."""
     initial_headway_s: float = 2.0
     """Bumper gap at the start divided by the follower speed, s."""
+    initial_headway_spread_s: float = 0.0
+    """If > 0, the start headway is drawn uniformly from initial_headway_s +- this, s (training data)."""
     friction_values: tuple[float, ...] = friction_grid()
     """Road friction coefficients; one is drawn uniformly per episode and world."""
     follower: str = "reference"
@@ -103,6 +105,9 @@ class TaskSpec:
         for mu in self.friction_values:
             if not (0.0 < mu <= 2.0):
                 raise ValueError(f"road friction must be in (0, 2], got {mu}")
+        spread = self.initial_headway_spread_s
+        if not (math.isfinite(spread) and 0.0 <= spread < self.initial_headway_s):
+            raise ValueError(f"initial_headway_spread_s must be in [0, initial_headway_s), got {spread}")
         for field in ("initial_headway_s", "target_headway_s", "control_timestep_s",
                       "physics_timestep_s", "episode_s"):
             value = getattr(self, field)
