@@ -9,7 +9,10 @@ lead) and the RL follower (agent = follower) train with this.
 Choices where the paper is silent: observations scaled by fixed constants (`mjarl.nets.scale_obs`);
 n = 20 steps (0.8 s) per rollout, each step bootstrapping from the rollout's end (Mnih et al. 2016);
 episodes that hit the time limit bootstrap from the value of their final observation, collisions from 0;
-the LSTM state is carried across rollouts (truncated BPTT) and zeroed where an episode starts.
+the LSTM state is carried across rollouts (truncated BPTT) and zeroed where an episode starts; the mean
+head's bias starts at the action of 0 m/s^2, so that an untrained agent holds its speed rather than
+braking at the middle of its range (an RL follower that starts by braking falls back to where its
+reward carries no gradient).
 """
 
 from __future__ import annotations
@@ -53,10 +56,12 @@ class A2CConfig:
 
 
 def normalised_to_accel(x, low: float, high: float):
-    """clip(x, -1, 1) onto [low, high] piecewise linearly with 0 -> 0 m/s^2: x in [-1, 0] spans the
-    braking range, [0, 1] the drive range, so an untrained (zero-mean) policy holds its speed."""
+    """clip(x, -1, 1) mapped linearly onto [low, high] m/s^2 (x = -1 is full braking).
+
+    Linear, so that the mean action's acceleration is the mean of the sampled ones (up to clipping):
+    the deterministic policy then behaves like the stochastic one it was trained as."""
     x = np.clip(x, -1.0, 1.0)
-    return np.where(x < 0, -x * low, x * high)
+    return low + (x + 1.0) * 0.5 * (high - low)
 
 
 def gaussian_entropy(var: torch.Tensor) -> torch.Tensor:
@@ -107,6 +112,9 @@ class A2C:
         spec = arena.spec
         self.action_low, self.action_high = (spec.lead_accel_mps2 if spec.agent == "lead"
                                              else spec.follower_accel_mps2)
+        with torch.no_grad():  # start from a mean action of 0 m/s^2: an untrained policy holds its speed
+            mid, half = (self.action_low + self.action_high) / 2, (self.action_high - self.action_low) / 2
+            self.actor.mu.bias.fill_(math.atanh(float(np.clip(-mid / half, -0.9, 0.9))))
         self.sampler = torch.Generator().manual_seed(seed)
         n = arena.num_worlds
         self.state = self.actor.initial_state(n)
@@ -117,11 +125,11 @@ class A2C:
         """Normalised action -> acceleration in m/s^2 (see `normalised_to_accel`)."""
         return normalised_to_accel(x, self.action_low, self.action_high)
 
-    def collect_and_update(self, on_step=None) -> dict:
+    def collect_and_update(self, on_step=None, on_reset=None) -> dict:
         """One rollout of n steps in every world and one update of each network; returns metrics.
 
         `on_step(step, ended)` is called after each control step with the arena's `Step` and the bool
-        array of worlds whose episode ended (before they restart)."""
+        array of worlds whose episode ended, before they restart; `on_reset(rows)` after they did."""
         cfg, arena, n = self.config, self.arena, self.arena.num_worlds
         state0 = (self.state[0].detach(), self.state[1].detach())
         obs_seq, start_seq, x_seq, rew_seq, ended_seq, tail_seq = [], [], [], [], [], []
@@ -146,8 +154,11 @@ class A2C:
                 if on_step is not None:
                     on_step(step, ended)
                 if ended.any():
+                    rows = np.flatnonzero(ended)
                     next_obs[torch.from_numpy(ended)] = scale_obs(torch.from_numpy(
-                        arena.reset(np.flatnonzero(ended)).agent_vector()))[torch.from_numpy(ended)]
+                        arena.reset(rows).agent_vector()))[torch.from_numpy(ended)]
+                    if on_reset is not None:
+                        on_reset(rows)
                 self.obs, self.starts = next_obs, torch.from_numpy(ended.copy())
             last_value = self.critic(self.obs)
         self.state = state

@@ -33,7 +33,7 @@ def world_generators(seed: int | None, world: int) -> tuple[np.random.Generator,
 def other_driver(spec: TaskSpec):
     """The built-in driver of the car the agent does not drive (a follower comes guarded)."""
     if spec.agent == "lead":
-        kwargs = {"headway_s": spec.target_headway_s} if spec.follower == "reference" else {}
+        kwargs = {"headway_s": spec.target_headway_s} if spec.follower in drivers.FOLLOWERS else {}
         return followers.load(spec.follower, **kwargs)
     return drivers.make_lead(spec.lead, control_timestep_s=spec.control_timestep_s,
                                speed_range_mps=spec.lead_speed_mps)

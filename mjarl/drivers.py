@@ -32,6 +32,10 @@ class ReferenceFollower:
     """k_speed, 1/s."""
     margin_m: float = 2.0
     """Gap the emergency brake aims to keep, m."""
+    emergency_brake: bool = True
+    """Whether the kinematic emergency brake is on."""
+    max_brake_mps2: float = 9.0
+    """Largest deceleration it asks for, m/s^2."""
     name: str = "reference"
 
     def reset(self, rows: np.ndarray, rngs: list[np.random.Generator]) -> None:
@@ -41,10 +45,18 @@ class ReferenceFollower:
         """Desired follower acceleration for every world, m/s^2."""
         spacing_error = obs.gap_m - self.headway_s * obs.follower_speed_mps
         accel = self.gap_gain_per_s2 * spacing_error + self.speed_gain_per_s * obs.relative_speed_mps
-        closing = np.maximum(-obs.relative_speed_mps, 0.0)
-        room = np.maximum(obs.gap_m - self.margin_m, 0.1)
-        emergency = np.where(closing > 0, -(closing**2) / (2.0 * room), np.inf)
-        return np.minimum(accel, emergency)
+        if self.emergency_brake:
+            closing = np.maximum(-obs.relative_speed_mps, 0.0)
+            room = np.maximum(obs.gap_m - self.margin_m, 0.1)
+            accel = np.minimum(accel, np.where(closing > 0, -(closing**2) / (2.0 * room), np.inf))
+        return np.maximum(accel, -self.max_brake_mps2)
+
+
+def weak_follower(headway_s: float = 2.0) -> ReferenceFollower:
+    """A deliberately weak follower, for demonstrations and tests of the adversary: the reference law with
+    soft gains, no emergency brake and at most 3 m/s^2 of braking. A lead braking hard makes it collide."""
+    return ReferenceFollower(headway_s=headway_s, gap_gain_per_s2=0.05, speed_gain_per_s=0.3,
+                             emergency_brake=False, max_brake_mps2=3.0, name="weak")
 
 
 @dataclasses.dataclass
@@ -104,7 +116,7 @@ class ScriptedLead:
         return self._accel[: len(obs.gap_m)].copy()
 
 
-FOLLOWERS = {"reference": ReferenceFollower}
+FOLLOWERS = {"reference": ReferenceFollower, "weak": weak_follower}
 LEADS = {"scripted": ScriptedLead}
 
 

@@ -121,76 +121,71 @@ class GuardedFollower:
 
 
 class ILFollower:
-    """The imitation-learning follower: `ILNet` on [v_f, v_rel, t_h] (stateless)."""
+    """The imitation-learning follower: `ILNet` on [v_f, v_rel, t_h] (stateless), run batch-invariantly
+    in float64 (`mjarl.inference`) so a world's actions do not depend on how many worlds run."""
 
     def __init__(self, path: str | Path | None = None):
-        import torch
-
-        from mjarl import nets, weights
+        from mjarl import inference, nets, weights
 
         path = Path(path) if path else weights.SHIPPED / "il.pt"
-        self.net = nets.ILNet()
-        self.card = weights.load(self.net, path)
-        self.net.eval()
+        net = nets.ILNet()
+        self.card = weights.load(net, path)
+        self.net = net.eval()
+        self.forward = inference.ILInference(net)
         self.name = f"il@{self.card['sha256'][:12]}"
-        self._torch = torch
 
     def reset(self, rows, rngs) -> None:
         """Stateless: nothing to reset."""
 
     def act(self, obs: Observation) -> np.ndarray:
         """Desired accelerations, m/s^2."""
-        x = np.stack([obs.follower_speed_mps, obs.relative_speed_mps, obs.headway_s], axis=1).astype(np.float32)
-        with self._torch.no_grad():
-            return self.net(self._torch.from_numpy(x)).numpy().astype(np.float64)
+        return self.forward(np.stack([obs.follower_speed_mps, obs.relative_speed_mps, obs.headway_s], axis=1))
 
 
 class RLFollower:
-    """The RL follower: the A2C actor's mean action, with an LSTM state per world."""
+    """The RL follower: the A2C actor's mean action with an LSTM state per world, run batch-invariantly
+    in float64 (`mjarl.inference`)."""
 
     def __init__(self, path: str | Path | None = None):
-        import torch
+        import json
 
-        from mjarl import nets, weights
+        from mjarl import inference, nets, weights
 
         path = Path(path) if path else weights.SHIPPED / "rl.pt"
         card_path = path.with_suffix(".json")
-        hidden, lstm = 50, 16
-        if card_path.is_file():
-            import json
-
-            card = json.loads(card_path.read_text())
-            hidden, lstm = int(card.get("hidden", 50)), int(card.get("lstm", 16))
-        self.actor = nets.Actor(4, hidden, lstm)
-        self.card = weights.load(self.actor, path)
-        self.actor.eval()
+        card = json.loads(card_path.read_text()) if card_path.is_file() else {}
+        actor = nets.Actor(4, int(card.get("hidden", 50)), int(card.get("lstm", 16)))
+        self.card = weights.load(actor, path)
+        self.actor = actor.eval()
+        self.forward = inference.ActorInference(actor)
         self.low, self.high = self.card["action_range_mps2"]
         self.name = f"rl@{self.card['sha256'][:12]}"
-        self._torch = torch
-        self.state = self.actor.initial_state(0)
+        self.h, self.c = self.forward.initial_state(0)
 
     def reset(self, rows, rngs) -> None:
         """Zero the LSTM state of worlds `rows` (growing it to fit)."""
-        rows = np.asarray(rows)
-        h, c = self.state
+        rows = np.asarray(rows, dtype=np.int64)
         need = int(rows.max()) + 1 if len(rows) else 0
-        if need > h.shape[1]:
-            grow = self.actor.initial_state(need - h.shape[1])
-            h, c = self._torch.cat([h, grow[0]], 1), self._torch.cat([c, grow[1]], 1)
-        h[:, rows], c[:, rows] = 0.0, 0.0
-        self.state = (h, c)
+        if need > len(self.h):
+            grow_h, grow_c = self.forward.initial_state(need - len(self.h))
+            self.h, self.c = np.concatenate([self.h, grow_h]), np.concatenate([self.c, grow_c])
+        self.h[rows], self.c[rows] = 0.0, 0.0
 
     def act(self, obs: Observation) -> np.ndarray:
         """Desired accelerations, m/s^2 (mean action, no exploration noise)."""
         from mjarl.a2c import normalised_to_accel
-        from mjarl.nets import scale_obs
 
         n = len(obs.gap_m)
-        x = scale_obs(self._torch.from_numpy(obs.agent_vector()))[None]
-        with self._torch.no_grad():
-            mu, _, (h, c) = self.actor(x, (self.state[0][:, :n], self.state[1][:, :n]))
-        self.state[0][:, :n], self.state[1][:, :n] = h, c
-        return normalised_to_accel(mu[0].numpy().astype(np.float64), self.low, self.high)
+        mu, (self.h[:n], self.c[:n]) = self.forward(obs.agent_vector(), (self.h[:n], self.c[:n]))
+        return normalised_to_accel(mu, self.low, self.high)
+
+    def state_dict(self) -> dict:
+        """The LSTM state, for checkpoints."""
+        return {"h": self.h.copy(), "c": self.c.copy()}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore `state_dict()`."""
+        self.h, self.c = np.array(state["h"]), np.array(state["c"])
 
 
 TRAINED = {"il": ILFollower, "rl": RLFollower}
@@ -206,6 +201,6 @@ def load(name: str, **kwargs) -> GuardedFollower:
         return GuardedFollower(TorchScriptFollower(name))
     if ":" in name:
         return GuardedFollower(_from_factory(name))
-    raise FollowerError(f"unknown follower {name!r}; use one of {sorted(FOLLOWERS) + sorted(TRAINED)}, "
+    raise FollowerError(f"unknown follower {name!r}; use one of {sorted([*FOLLOWERS, *TRAINED])}, "
                         "a TorchScript file "
                         "(*.pt) or package.module:factory")

@@ -95,8 +95,8 @@ def test_bad_controller_and_spec_values():
         dataclasses.replace(spec, agent="pedestrian")
     with pytest.raises(ValueError, match="num_worlds must be a positive integer, got 0"):
         WorldBatch(spec, 0)
-    with pytest.raises(ValueError, match=r"unknown follower 'il'; use one of \['reference'\]"):
-        suite.load("highway", "attack_17_30", task_kwargs={"follower": "il"})
+    with pytest.raises(ValueError, match=r"unknown follower 'nope'; use one of \['il', 'reference', 'rl', 'weak'\]"):
+        suite.load("highway", "attack_17_30", task_kwargs={"follower": "nope"})
 
 
 def test_cli_reports_bad_input_without_a_traceback(capsys):

@@ -109,8 +109,8 @@ def test_missing_truncated_or_foreign_files_are_clear_errors(tmp_path):
         followers.load(str(truncated))
     with pytest.raises(followers.FollowerError, match="cannot import follower factory 'no_such_module:f'"):
         followers.load("no_such_module:f")
-    with pytest.raises(followers.FollowerError, match="unknown follower 'il'"):
-        followers.load("il")
+    with pytest.raises(followers.FollowerError, match="unknown follower 'nope'"):
+        followers.load("nope")
     assert "no_such_module" not in sys.modules
 
 
