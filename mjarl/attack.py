@@ -252,14 +252,19 @@ class AttackRun:
     def _truncate_outputs(self, rows: int, cases: list[str]):
         """Keep exactly what the checkpoint knows: the first `rows` episode rows and the listed cases."""
         path = self.out / "episodes.csv"
-        kept = []
+        kept, present = [], -1
         if path.exists():
             with open(path, newline="") as f:
-                kept = list(csv.DictReader(f))[:rows]
+                present_rows = list(csv.DictReader(f))
+            kept, present = present_rows[:rows], len(present_rows)
+        if present == rows:  # already consistent: leave the file alone
+            kept = None
+        for p in (self.out / "cases").glob("*.json"):
+            if p.name not in cases:
+                p.unlink()
+        if kept is None:
+            return
         with open(path, "w", newline="") as f:
             writer = csv.DictWriter(f, COLUMNS)
             writer.writeheader()
             writer.writerows(kept)
-        for p in (self.out / "cases").glob("*.json"):
-            if p.name not in cases:
-                p.unlink()

@@ -116,6 +116,7 @@ class ReplayResult:
     recorded_step: int
     bit_exact: bool  # same step and the same state hash at it
     impact_speed_mps: float | None
+    trace: dict | None = None  # per-step arrays when asked for (see `replay`)
 
     def summary(self) -> str:
         """One line for the CLI."""
@@ -126,8 +127,14 @@ class ReplayResult:
                 f"impact {self.impact_speed_mps:.3f} m/s, {exact}")
 
 
-def replay(case: Case, follower: str | None = None) -> ReplayResult:
-    """Re-simulate `case` in one world, with its own follower or with `follower` (by name)."""
+TRACE_FIELDS = ("time_s", "follower_speed_mps", "lead_speed_mps", "follower_accel_mps2", "lead_accel_mps2",
+                "lead_cmd_mps2", "follower_cmd_mps2", "gap_m", "headway_s", "relative_speed_mps")
+
+
+def replay(case: Case, follower: str | None = None, trace: bool = False) -> ReplayResult:
+    """Re-simulate `case` in one world, with its own follower or with `follower` (by name).
+
+    With `trace`, the result carries per-step arrays (TRACE_FIELDS, SI units; step 0 is the start)."""
     spec = case.spec if follower is None else dataclasses.replace(case.spec, follower=follower)
     arena = Arena(spec, 1, seed=case.seed)
     arena.reset()
@@ -142,14 +149,27 @@ def replay(case: Case, follower: str | None = None) -> ReplayResult:
     arena.obs = worlds.observe()
     name, sha = follower_identity(arena.driver)
     hit, prev_closing = None, 0.0
+    rows = []
+
+    def record(k, obs, lead_cmd, follower_cmd):
+        rows.append((k * spec.control_timestep_s, obs.follower_speed_mps[0], obs.lead_speed_mps[0],
+                     obs.follower_accel_mps2[0], obs.lead_accel_mps2[0], lead_cmd, follower_cmd, obs.gap_m[0],
+                     obs.headway_s[0], obs.relative_speed_mps[0]))
+
+    if trace:
+        record(0, arena.obs, 0.0, 0.0)
     for k, accel in enumerate(case.lead_accel_mps2, start=1):
         prev_closing = -arena.obs.relative_speed_mps[0]
         step = arena.step(np.array([accel]))
+        if trace:
+            record(k, step.obs, step.lead_cmd_mps2[0], step.follower_cmd_mps2[0])
         if step.obs.collision[0]:
             hit = k
             break
+    columns = dict(zip(TRACE_FIELDS, (np.array(c) for c in zip(*rows, strict=True)), strict=True)) if trace else None
     exact = (follower is None and hit == case.collision_step
              and state_hash(worlds.batch.state[0]) == case.collision_state_sha256)
     return ReplayResult(case_follower=case.follower, follower=name, collided=hit is not None, collision_step=hit,
                         recorded_step=case.collision_step, bit_exact=exact,
-                        impact_speed_mps=prev_closing if hit is not None else None)
+                        impact_speed_mps=prev_closing if hit is not None else None,
+                        trace=columns)

@@ -101,6 +101,67 @@ def _cmd_train_follower(args) -> int:
     return 0
 
 
+def _cmd_attack(args) -> int:
+    from mjarl.attack import AttackConfig, AttackRun
+
+    config = AttackConfig(follower=args.follower, lead_speed_mps=tuple(args.lead_speed), episodes=args.episodes,
+                          seed=args.seed, worlds=args.worlds)
+    run = AttackRun(config, args.out)
+    run.run(progress=not args.quiet)
+    rows = run.rows()
+    hits = [int(r["episode"]) for r in rows if r["collision"] == "1"]
+    print(f"{len(rows)} episodes, {len(hits)} collisions"
+          + (f", first in episode {min(hits)}" if hits else "") + f"; rows in {args.out}/episodes.csv, "
+          f"cases in {args.out}/cases/")
+    return 0
+
+
+def _cmd_replay(args) -> int:
+    from mjarl.cases import Case, replay
+
+    failures = 0
+    for path in args.cases:
+        result = replay(Case.load(path), follower=args.follower)
+        print(f"{path}: {result.summary()}")
+        if args.follower is None:
+            failures += not result.bit_exact
+        else:
+            failures += result.collided
+    if args.follower is None:
+        print(f"{len(args.cases) - failures}/{len(args.cases)} cases replayed bit for bit")
+    else:
+        print(f"{args.follower}: {failures}/{len(args.cases)} cases still collide")
+    return 1 if failures else 0
+
+
+def _cmd_campaign(args) -> int:
+    import dataclasses
+
+    from mjarl.campaign import PRESETS, run_campaign
+
+    config = PRESETS[args.preset]
+    overrides = {k: v for k, v in (("episodes", args.episodes), ("seeds", args.seeds),
+                                   ("followers", args.followers)) if v is not None}
+    if overrides:
+        config = dataclasses.replace(config, **overrides)
+    results = run_campaign(config, args.out, jobs=args.jobs, ray_address=args.ray, progress=not args.quiet)
+    for r in results:
+        print(f"{r['folder']}: {r['episodes']} episodes, {r['collisions']} collisions, "
+              f"first in episode {r['first_collision']}")
+    if not args.no_report:
+        from mjarl.report import write_report
+
+        print(f"report: {write_report(args.out, drive_test_hours=args.drive_test_hours)}")
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from mjarl.report import write_report
+
+    print(write_report(args.dir, drive_test_hours=args.drive_test_hours))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="mjarl", description=__doc__)
@@ -129,6 +190,36 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a recipe field (JSON value), e.g. --set epochs=5; repeatable")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd_train_follower)
+    p = sub.add_parser("attack", help="train the A2C adversary against a follower; record every collision")
+    p.add_argument("--follower", default="il", help="follower under test (default: il)")
+    p.add_argument("--lead-speed", nargs=2, type=float, metavar=("VMIN", "VMAX"), default=[17.0, 30.0])
+    p.add_argument("--episodes", type=int, default=2500)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--worlds", type=int, default=16, help="episodes run in parallel (default: 16)")
+    p.add_argument("--out", required=True, help="run folder; rerunning with it resumes")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_attack)
+    p = sub.add_parser("replay", help="re-simulate collision cases (bit-exact check, or against another follower)")
+    p.add_argument("cases", nargs="+", metavar="CASE")
+    p.add_argument("--follower", help="replay the lead's actions against this follower instead")
+    p.set_defaults(func=_cmd_replay)
+    p = sub.add_parser("campaign", help="the paper's grid of attack runs (resumable), then its report")
+    p.add_argument("--preset", choices=["quick", "paper"], default="quick",
+                   help="quick: minutes on 2 cores (default); paper: 2 followers x 4 ranges x 5 seeds x 2500")
+    p.add_argument("--out", default="runs/campaign", help="campaign folder (default: runs/campaign)")
+    p.add_argument("--episodes", type=int, help="override episodes per run")
+    p.add_argument("--seeds", type=int, nargs="+", help="override the seeds")
+    p.add_argument("--followers", nargs="+", help="override the followers")
+    p.add_argument("--jobs", type=int, help="parallel runs (default: CPU count)")
+    p.add_argument("--ray", metavar="ADDRESS", help="run on Ray: 'local' starts a local instance, or an address")
+    p.add_argument("--no-report", action="store_true")
+    p.add_argument("--drive-test-hours", type=float, default=1.0, help="scripted test length in the report")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_campaign)
+    p = sub.add_parser("report", help="tables and figures of a campaign folder (markdown + PNG)")
+    p.add_argument("dir", metavar="DIR")
+    p.add_argument("--drive-test-hours", type=float, default=1.0)
+    p.set_defaults(func=_cmd_report)
     return parser
 
 

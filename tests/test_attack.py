@@ -78,7 +78,7 @@ def test_a_killed_run_resumes_with_no_episode_lost_or_counted_twice(small_run, t
 
 def test_bad_input_is_refused_and_nothing_overwritten(small_run, tmp_path):
     out, _ = small_run
-    with pytest.raises(ValueError, match=r"lead speed range must satisfy 0.0 <= min < max <= 45.0 m/s, got \[30.0, 17.0\]"):
+    with pytest.raises(ValueError, match=r"must satisfy 0.0 <= min < max <= 45.0 m/s, got \[30.0, 17.0\]"):
         AttackConfig(lead_speed_mps=(30, 17))
     with pytest.raises(ValueError, match=r"lead speed range.*\[10.0, 60.0\]"):
         AttackConfig(lead_speed_mps=(10, 60))

@@ -1,0 +1,125 @@
+"""The paper's experiment grid: followers x lead speed ranges x seeds x episodes, one attack run per
+cell, each in its own folder, resumable, run on local processes or on a Ray cluster.
+
+    out/<follower>/v<min>-<max>/seed<s>/   an AttackRun folder (episodes.csv, cases/, checkpoint.pt)
+    out/campaign.json                       the grid, so that a rerun resumes it rather than mixing runs
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import re
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+PAPER_SPEED_RANGES = ((17.0, 30.0), (12.0, 35.0), (12.0, 30.0), (17.0, 35.0))
+
+
+@dataclasses.dataclass(frozen=True)
+class CampaignConfig:
+    """A grid of attack runs (defaults: the paper's 2 x 4 x 5 x 2500)."""
+
+    followers: tuple[str, ...] = ("il", "rl")
+    """Followers under test."""
+    lead_speeds_mps: tuple[tuple[float, float], ...] = PAPER_SPEED_RANGES
+    """Lead speed ranges, m/s."""
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    """One training run per seed."""
+    episodes: int = 2500
+    """Episodes per run."""
+    worlds: int = 16
+    """Parallel episodes inside one run."""
+    episode_s: float = 300.0
+    """Episode length, s."""
+
+    def __post_init__(self):
+        object.__setattr__(self, "followers", tuple(self.followers))
+        object.__setattr__(self, "lead_speeds_mps", tuple(tuple(float(v) for v in r) for r in self.lead_speeds_mps))
+        object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
+        if not (self.followers and self.lead_speeds_mps and self.seeds):
+            raise ValueError("a campaign needs at least one follower, speed range and seed")
+        self.cells()  # validates every cell
+
+    def cells(self):
+        """Every AttackConfig of the grid."""
+        from mjarl.attack import AttackConfig
+
+        return [AttackConfig(follower=f, lead_speed_mps=v, episodes=self.episodes, seed=s, worlds=self.worlds,
+                             episode_s=self.episode_s)
+                for f in self.followers for v in self.lead_speeds_mps for s in self.seeds]
+
+
+PRESETS = {
+    "paper": CampaignConfig(),
+    # Minutes on 2 cores: the README's main job. 60 s episodes, so that 48 episodes are 1.4 simulated hours.
+    "quick": CampaignConfig(followers=("il",), lead_speeds_mps=((17.0, 30.0),), seeds=(0, 1, 2), episodes=48,
+                            worlds=16, episode_s=60.0),
+}
+
+
+def cell_dir(out: Path, cell) -> Path:
+    """Folder of one cell."""
+    follower = re.sub(r"[^A-Za-z0-9_.-]+", "_", cell.follower)
+    lo, hi = cell.lead_speed_mps
+    return Path(out) / follower / f"v{lo:g}-{hi:g}" / f"seed{cell.seed}"
+
+
+def run_cell(cell_fields: dict, folder: str) -> dict:
+    """Run (or resume) one cell to completion; returns its summary. A top-level function, for workers."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from mjarl.attack import AttackConfig, AttackRun
+
+    cell_fields = {**cell_fields, "lead_speed_mps": tuple(cell_fields["lead_speed_mps"])}
+    run = AttackRun(AttackConfig(**cell_fields), folder)
+    run.run(progress=False)
+    rows = run.rows()
+    hits = sorted(int(r["episode"]) for r in rows if r["collision"] == "1")
+    return {"folder": folder, "episodes": len(rows), "collisions": len(hits),
+            "first_collision": hits[0] if hits else None}
+
+
+def run_campaign(config: CampaignConfig, out: Path, jobs: int | None = None, ray_address: str | None = None,
+                 progress: bool = True) -> list[dict]:
+    """Run every cell not yet finished; `ray_address` ("local" for a local Ray instance) runs them on Ray."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    card = out / "campaign.json"
+    wanted = json.loads(json.dumps(dataclasses.asdict(config)))
+    if card.exists() and json.loads(card.read_text()) != wanted:
+        raise ValueError(f"{out} holds another campaign ({card}); use a new folder")
+    card.write_text(json.dumps(wanted, indent=2) + "\n")
+    cells = [(dataclasses.asdict(c), str(cell_dir(out, c))) for c in config.cells()]
+    bar = tqdm(total=len(cells), desc="campaign", unit="run", disable=not progress)
+    results = []
+    if ray_address is not None:
+        try:
+            import ray
+        except ImportError:
+            raise ValueError("--ray needs Ray: pip install 'mjarl[ray]'") from None
+        started_here = not ray.is_initialized()
+        if started_here:
+            ray.init(address=None if ray_address == "local" else ray_address, num_cpus=jobs,
+                     include_dashboard=False, log_to_driver=False)
+        try:
+            remote = ray.remote(num_cpus=1)(run_cell)
+            pending = [remote.remote(fields, folder) for fields, folder in cells]
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                results.append(ray.get(done[0]))
+                bar.update(1)
+        finally:
+            if started_here:
+                ray.shutdown()
+    else:
+        jobs = jobs or os.cpu_count() or 1
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = [pool.submit(run_cell, fields, folder) for fields, folder in cells]
+            for future in as_completed(futures):
+                results.append(future.result())
+                bar.update(1)
+    bar.close()
+    return sorted(results, key=lambda r: r["folder"])

@@ -1,0 +1,80 @@
+"""The campaign grid on local processes and on a local Ray instance, resumable, and its report."""
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+from mjarl.campaign import CampaignConfig, cell_dir, run_campaign
+from mjarl.report import write_report
+
+TESTS = str(Path(__file__).parent)
+TINY = CampaignConfig(followers=("followers_for_tests:coaster",), lead_speeds_mps=((17, 30), (12, 35)), seeds=(0, 1),
+                      episodes=4, worlds=2, episode_s=20.0)
+
+
+@pytest.fixture(autouse=True)
+def importable_test_followers(monkeypatch):
+    monkeypatch.syspath_prepend(TESTS)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([TESTS, os.environ.get("PYTHONPATH", "")]))
+
+
+@pytest.fixture(scope="module")
+def local_campaign(tmp_path_factory):
+    sys.path.insert(0, TESTS)
+    os.environ["PYTHONPATH"] = os.pathsep.join([TESTS, os.environ.get("PYTHONPATH", "")])
+    out = tmp_path_factory.mktemp("campaign")
+    return out, run_campaign(TINY, out, jobs=2, progress=False)
+
+
+def test_local_campaign_runs_every_cell(local_campaign):
+    out, results = local_campaign
+    assert len(results) == 4
+    assert all(r["episodes"] == 4 for r in results)
+    for cell in TINY.cells():
+        assert (cell_dir(out, cell) / "episodes.csv").exists()
+
+
+def test_campaign_resumes_and_refuses_another_grid(local_campaign):
+    out, results = local_campaign
+    stamp = {c: (cell_dir(out, c) / "episodes.csv").stat().st_mtime_ns for c in TINY.cells()}
+    again = run_campaign(TINY, out, jobs=2, progress=False)
+    assert again == results
+    assert stamp == {c: (cell_dir(out, c) / "episodes.csv").stat().st_mtime_ns for c in TINY.cells()}, \
+        "finished runs are not rerun"
+    import dataclasses
+
+    with pytest.raises(ValueError, match="holds another campaign"):
+        run_campaign(dataclasses.replace(TINY, episodes=5), out, progress=False)
+
+
+@pytest.mark.slow
+def test_ray_campaign_gives_the_same_results_as_local(local_campaign, tmp_path):
+    pytest.importorskip("ray")
+    out, results = local_campaign
+    ray_results = run_campaign(TINY, tmp_path, jobs=2, ray_address="local", progress=False)
+    assert [(r["episodes"], r["collisions"], r["first_collision"]) for r in ray_results] == \
+        [(r["episodes"], r["collisions"], r["first_collision"]) for r in results]
+    for cell in TINY.cells():
+        assert (cell_dir(tmp_path, cell) / "episodes.csv").read_text() == \
+            (cell_dir(out, cell) / "episodes.csv").read_text()
+
+
+def test_report_has_tables_and_figures(local_campaign):
+    out, results = local_campaign
+    path = write_report(out, drive_test_hours=0.005, progress=False)
+    text = path.read_text()
+    assert "Table II" in text and "Table III" in text and "Table IV" in text
+    assert "| followers_for_tests:coaster | [17, 30] | 2 | 4 |" in text
+    collisions = sum(r["collisions"] for r in results)
+    assert collisions > 0
+    for name in ("fig3_min_headway.png", "fig4_collisions.png", "collisions_by_friction.png"):
+        png = out / "figures" / name
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+        assert f"figures/{name}" in text
+
+
+def test_report_of_a_folder_without_a_campaign_is_a_clear_error(tmp_path):
+    with pytest.raises(ValueError, match="holds no campaign"):
+        write_report(tmp_path)
