@@ -185,6 +185,25 @@ class A2C:
         return {"value_loss": critic_loss.item(), "policy_loss": actor_loss.item(),
                 "reward": rewards.mean().item(), "sigma": var.sqrt().mean().item(), "mu": mu.mean().item()}
 
+    def evaluate(self, seed: int, worlds: int = 8) -> tuple[np.ndarray, np.ndarray]:
+        """Full episodes of the greedy policy (mean action) in fresh worlds of the same task, seeded by
+        `seed`; returns each episode's minimum t_h and whether it collided. The learner is untouched."""
+        arena = Arena(self.arena.spec, worlds, seed=seed)
+        obs, state = arena.reset(), self.actor.initial_state(worlds)
+        min_headway, collided = np.full(worlds, np.inf), np.zeros(worlds, bool)
+        running = np.ones(worlds, bool)
+        with torch.no_grad():
+            for _ in range(arena.spec.episode_steps):
+                mu, _, state = self.actor(scale_obs(torch.from_numpy(obs.agent_vector()))[None], state)
+                step = arena.step(self.to_accel(mu[0].numpy().astype(np.float64)))
+                obs = step.obs
+                min_headway = np.where(running, np.minimum(min_headway, obs.headway_s), min_headway)
+                collided |= running & step.terminated
+                running &= ~(step.terminated | step.truncated)
+                if not running.any():
+                    break
+        return min_headway, collided
+
     def state_dict(self) -> dict:
         """Networks, optimisers and sampler for a checkpoint (tensors only: loads with weights_only)."""
         return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),

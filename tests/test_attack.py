@@ -117,3 +117,23 @@ def test_corrupted_or_missing_case_files_get_clear_errors(small_run, tmp_path):
     with pytest.raises(CaseError, match="corrupted case file"):
         Case.load(tmp_path / "cut.json")
     assert np.isfinite(Case.load(case_path).impact_speed_mps)
+
+
+@pytest.mark.slow
+def test_a_short_attack_learns_against_a_deliberately_weak_follower():
+    """Against a follower that brakes at most 1.5 m/s^2, 300 updates (96 k steps) of A2C make the greedy
+    adversary push the follower's minimum headway well below the 2 s it starts at. The actor's learning
+    rate is 1e-3 here (Table I: 1e-4, which needs about ten times the steps to show the same)."""
+    from mjarl import suite
+    from mjarl.a2c import A2C, A2CConfig
+    from mjarl.arena import Arena
+
+    spec = suite.get_spec("highway", "attack_17_30", follower="followers_for_tests:sluggish", episode_s=30.0)
+    agent = A2C(Arena(spec, 16, seed=0), A2CConfig(actor_lr=1e-3), seed=0)
+    before, _ = agent.evaluate(seed=123)
+    for _ in range(300):
+        agent.collect_and_update()
+    after, _ = agent.evaluate(seed=123)
+    print(f"greedy adversary, mean min t_h over 8 episodes: {before.mean():.3f} s -> {after.mean():.3f} s")
+    assert before.mean() == pytest.approx(2.0, abs=0.05)
+    assert after.mean() < before.mean() - 0.15
