@@ -105,7 +105,8 @@ def _cmd_attack(args) -> int:
     from mjarl.attack import AttackConfig, AttackRun
 
     config = AttackConfig(follower=args.follower, lead_speed_mps=tuple(args.lead_speed), episodes=args.episodes,
-                          seed=args.seed, worlds=args.worlds)
+                          seed=args.seed, worlds=args.worlds, episode_s=args.episode_seconds,
+                          checkpoint_every=args.checkpoint_every)
     run = AttackRun(config, args.out)
     run.run(progress=not args.quiet)
     rows = run.rows()
@@ -140,8 +141,14 @@ def _cmd_campaign(args) -> int:
     from mjarl.campaign import PRESETS, run_campaign
 
     config = PRESETS[args.preset]
-    overrides = {k: v for k, v in (("episodes", args.episodes), ("seeds", args.seeds),
-                                   ("followers", args.followers)) if v is not None}
+    speeds = None
+    if args.lead_speeds:
+        try:
+            speeds = tuple(tuple(float(v) for v in item.split("-")) for item in args.lead_speeds)
+        except ValueError:
+            raise ValueError(f"--lead-speeds takes ranges like 17-30, got {args.lead_speeds}") from None
+    overrides = {k: v for k, v in (("episodes", args.episodes), ("seeds", args.seeds), ("followers", args.followers),
+                                   ("lead_speeds_mps", speeds)) if v is not None}
     if overrides:
         config = dataclasses.replace(config, **overrides)
     results = run_campaign(config, args.out, jobs=args.jobs, ray_address=args.ray, progress=not args.quiet)
@@ -196,6 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=2500)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--worlds", type=int, default=16, help="episodes run in parallel (default: 16)")
+    p.add_argument("--episode-seconds", type=float, default=300.0, help="episode length (default: the paper's 300)")
+    p.add_argument("--checkpoint-every", type=int, default=250, help="updates between checkpoints")
     p.add_argument("--out", required=True, help="run folder; rerunning with it resumes")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_attack)
@@ -210,6 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, help="override episodes per run")
     p.add_argument("--seeds", type=int, nargs="+", help="override the seeds")
     p.add_argument("--followers", nargs="+", help="override the followers")
+    p.add_argument("--lead-speeds", nargs="+", metavar="MIN-MAX", help="override the lead speed ranges, e.g. 17-30")
     p.add_argument("--jobs", type=int, help="parallel runs (default: CPU count)")
     p.add_argument("--ray", metavar="ADDRESS", help="run on Ray: 'local' starts a local instance, or an address")
     p.add_argument("--no-report", action="store_true")

@@ -6,8 +6,12 @@ speed 17-30 m/s, friction over the paper's grid) with start headways 1-3 s and 1
 a run sees many starts. Reward (`mjarl.core.reward`, headway_tracking): exp(-((t_h - 2) / 0.5)^2)
 - 0.01 a_f^2, and -10 on a collision, which also ends the episode.
 
-Checkpoints every `checkpoint_every` updates into the output folder; rerunning resumes from the last
-one (the worlds restart fresh episodes). The exported policy is the actor's mean action.
+Both learning rates decay linearly to zero over the run. Every `checkpoint_every` updates the greedy
+policy (mean action) drives 8 fixed-seed validation episodes; the exported actor is the one with the
+best validation score (mean reward, with a collision costing the episode), because A2C's late updates
+can undo a good policy (seen here: a run that tracked 2.04 s collapsed to 10 s headways within 600
+updates at a constant rate). Checkpoints go into the output folder; rerunning resumes from the last one
+(the worlds restart fresh episodes).
 """
 
 from __future__ import annotations
@@ -54,7 +58,9 @@ class RLConfig:
     max_grad_norm: float = 1.0
     """Gradient norm clip per network."""
     checkpoint_every: int = 200
-    """Updates between checkpoints and metric lines."""
+    """Updates between checkpoints, validations and metric lines."""
+    validation_s: float = 120.0
+    """Length of each of the 8 greedy validation episodes, s."""
 
 
 def _a2c_config(config: RLConfig) -> A2CConfig:
@@ -94,9 +100,32 @@ def train(config: RLConfig, out: Path, progress: bool = True, stop_after: int | 
     # A resumed run restarts its worlds from a seed that depends on where it resumed.
     arena = Arena(spec, config.worlds, seed=config.seed * 1_000_003 + update)
     agent = A2C(arena, _a2c_config(config), seed=config.seed)
+    updates = config.total_steps // (config.worlds * config.n_steps)
+    decay = [torch.optim.lr_scheduler.LambdaLR(opt, lambda u: max(0.0, 1.0 - u / updates))
+             for opt in (agent.actor_opt, agent.critic_opt)]
+    best = {"score": -np.inf, "actor": None, "update": None}
     if state is not None:
         agent.load_state_dict(state["agent"])
-    updates = config.total_steps // (config.worlds * config.n_steps)
+        for sched, sd in zip(decay, state["schedulers"], strict=True):
+            sched.load_state_dict(sd)
+        best = {"score": float(state["best_score"]), "actor": state["best_actor"], "update": state["best_update"]}
+    validation = dataclasses.replace(spec, initial_headway_spread_s=0.0, episode_s=config.validation_s)
+
+    def validate() -> float:
+        """Mean per-step reward of the greedy policy over 8 fixed episodes; a collision scores -10 per
+        remaining step, so any collision outweighs all tracking."""
+        val_arena = Arena(validation, 8, seed=10_000 + config.seed)
+        obs, lstm = val_arena.reset(), agent.actor.initial_state(8)
+        total, running = np.zeros(8), np.ones(8, bool)
+        with torch.no_grad():
+            for _ in range(validation.episode_steps):
+                mu, _, lstm = agent.actor(scale_obs(torch.from_numpy(obs.agent_vector()))[None], lstm)
+                step = val_arena.step(agent.to_accel(mu[0].numpy().astype(np.float64)))
+                obs = step.obs
+                total += np.where(running, step.reward, 0.0)
+                total -= 10.0 * (running & step.terminated) * (validation.episode_steps - val_arena.episode_step)
+                running &= ~(step.terminated | step.truncated)
+        return float(total.mean() / validation.episode_steps)
 
     episode_headway_sum = np.zeros(config.worlds)
     episode_steps = np.zeros(config.worlds)
@@ -118,11 +147,18 @@ def train(config: RLConfig, out: Path, progress: bool = True, stop_after: int | 
     first_update = update
     while update < updates:
         metrics = agent.collect_and_update(on_step)
+        for sched in decay:
+            sched.step()
         update += 1
         bar.update(1)
         if update % config.checkpoint_every == 0 or update == updates:
             elapsed = time.time() - window["start"]
+            score = validate()
+            if score > best["score"]:
+                best = {"score": score, "actor": {k: v.clone() for k, v in agent.actor.state_dict().items()},
+                        "update": update}
             row = {"update": update, "steps": update * config.worlds * config.n_steps, **metrics,
+                   "validation_score": score, "best_update": best["update"],
                    "episodes": window["episodes"], "collisions": window["collisions"],
                    "episode_mean_headway_s": float(np.mean(window["mean_headway"])) if window["mean_headway"]
                    else None, "min_headway_s": window["min_headway"],
@@ -133,13 +169,17 @@ def train(config: RLConfig, out: Path, progress: bool = True, stop_after: int | 
                             sigma=f"{metrics['sigma']:.3f}")
             window.update(episodes=0, collisions=0, mean_headway=[], min_headway=np.inf, start=time.time())
             tmp = out / "checkpoint.tmp"
-            torch.save({"agent": agent.state_dict(), "update": update}, tmp)
+            torch.save({"agent": agent.state_dict(), "update": update,
+                        "schedulers": [sched.state_dict() for sched in decay], "best_score": best["score"],
+                        "best_actor": best["actor"], "best_update": best["update"]}, tmp)
             tmp.replace(checkpoint)
             if stop_after is not None and update - first_update >= stop_after and update < updates:
                 bar.close()
                 return None
     bar.close()
-    card = {"kind": "rl", "network": "Actor", "inputs": ["v_f", "a_f", "v_rel", "t_h"], "config": wanted,
+    agent.actor.load_state_dict(best["actor"])
+    card = {"kind": "rl", "network": "Actor", "selected_update": best["update"], "validation_score": best["score"],
+            "inputs": ["v_f", "a_f", "v_rel", "t_h"], "config": wanted,
             "action_range_mps2": list(spec.follower_accel_mps2), "lstm": agent.actor.lstm_size,
             "hidden": agent.config.hidden, "probe": {"inputs": PROBE_SEQUENCE, "outputs": probe_outputs(agent.actor)}}
     return weights.save(agent.actor, out / "rl.pt", card)

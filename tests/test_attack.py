@@ -137,3 +137,36 @@ def test_a_short_attack_learns_against_a_deliberately_weak_follower():
     print(f"greedy adversary, mean min t_h over 8 episodes: {before.mean():.3f} s -> {after.mean():.3f} s")
     assert before.mean() == pytest.approx(2.0, abs=0.05)
     assert after.mean() < before.mean() - 0.15
+
+
+@pytest.mark.slow
+def test_cli_attack_killed_with_sigkill_resumes_to_the_uninterrupted_result(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import time
+
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")])}
+    args = [sys.executable, "-m", "mjarl", "attack", "--follower", COASTER, "--episodes", "12", "--worlds", "3",
+            "--episode-seconds", "30", "--checkpoint-every", "10", "--seed", "4", "--quiet"]
+    subprocess.run(args + ["--out", str(tmp_path / "whole")], check=True, env=env, capture_output=True)
+    proc = subprocess.Popen(args + ["--out", str(tmp_path / "killed")], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    checkpoint = tmp_path / "killed" / "checkpoint.pt"
+    deadline = time.time() + 120
+    while not checkpoint.exists() and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)  # let it run past the checkpoint, mid-way to the next
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert checkpoint.exists()
+    partial = len(_rows(tmp_path / "killed"))
+    done = subprocess.run(args + ["--out", str(tmp_path / "killed")], check=True, env=env, capture_output=True,
+                          text=True)
+    assert "12 episodes" in done.stdout
+    assert _rows(tmp_path / "killed") == _rows(tmp_path / "whole"), f"killed after {partial} rows"
+    assert sorted(p.name for p in (tmp_path / "killed" / "cases").iterdir()) == \
+        sorted(p.name for p in (tmp_path / "whole" / "cases").iterdir())
+    cases = sorted(map(str, (tmp_path / "killed" / "cases").iterdir()))
+    out = subprocess.run([sys.executable, "-m", "mjarl", "replay", *cases], env=env, capture_output=True, text=True)
+    assert out.returncode == 0 and "cases replayed bit for bit" in out.stdout, out.stdout + out.stderr

@@ -16,7 +16,7 @@ from mjarl.train_rl import RLConfig, probe_outputs
 from mjarl.train_rl import train as train_rl
 
 TINY_IL = ILConfig(demo_hours=0.02, worlds=4, epochs=3, batch_size=256)
-TINY_RL = RLConfig(worlds=4, total_steps=4 * 20 * 6, checkpoint_every=2)
+TINY_RL = RLConfig(worlds=4, total_steps=4 * 20 * 6, checkpoint_every=2, validation_s=2.0)
 
 
 def test_il_training_resumes_to_the_same_weights(tmp_path):
