@@ -8,14 +8,18 @@ solreffriction="0.2 1" stops sliding contacts from lifting the car. -->
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.005" integrator="Euler" cone="elliptic" impratio="100" solver="Newton"/>
   <size memory="2M" nuserdata="4"/>
+  <!-- The road is 20 km long, which would make MuJoCo's automatic extent (and so its clipping planes)
+       kilometres deep; rendering is about the two cars, so the extent is set to their scale. -->
+  <statistic extent="20" center="30 0 1"/>
   <visual>
     <global offwidth="1280" offheight="720"/>
-    <quality shadowsize="2048"/>
+    <quality shadowsize="1024"/>
+    <map znear="0.01" zfar="60"/>
   </visual>
 
   <asset>
     <model name="car" file="car.xml"/>
-    <texture name="asphalt" type="2d" builtin="checker" rgb1="0.22 0.22 0.24" rgb2="0.27 0.27 0.29"
+    <texture name="asphalt" type="2d" builtin="checker" rgb1="0.2 0.2 0.22" rgb2="0.34 0.34 0.36"
              width="64" height="64" mark="edge" markrgb="0.9 0.9 0.9"/>
     <material name="asphalt" texture="asphalt" texrepeat="2000 2" texuniform="false"/>
     <texture name="sky" type="skybox" builtin="gradient" rgb1="0.55 0.7 0.9" rgb2="0.95 0.95 1" width="64" height="64"/>

@@ -138,6 +138,7 @@ class A2C:
             for _ in range(cfg.n_steps):
                 mu, var, state = self.actor(self.obs[None], state, self.starts[None])
                 x = mu[0] + var[0].sqrt() * torch.randn(n, generator=self.sampler)
+                self.last_policy = (mu[0].numpy(), var[0].sqrt().numpy())  # for on_step: what the agent meant
                 step = arena.step(self.to_accel(x.numpy().astype(np.float64)))
                 ended = step.terminated | step.truncated
                 next_obs = scale_obs(torch.from_numpy(step.obs.agent_vector()))

@@ -68,8 +68,12 @@ class AttackConfig:
 class AttackRun:
     """An attack run in folder `out` (created, or resumed if it holds this same run)."""
 
-    def __init__(self, config: AttackConfig, out: Path, a2c: A2CConfig = A2CConfig()):
+    def __init__(self, config: AttackConfig, out: Path, a2c: A2CConfig = A2CConfig(),
+                 rerun_every: int | None = None):
+        """`rerun_every`: write a Rerun recording (out/rerun/episode_N.rrd) of every collision episode, and
+        of every episode whose index is a multiple of it if it is > 0 (0: collisions only; None: none)."""
         self.config, self.out = config, Path(out)
+        self.rerun_every = rerun_every
         spec = config.spec()  # everything that can refuse the run does so before the folder is touched
         self.spec = spec
         self.arena = Arena(spec, config.worlds, seed=config.seed)
@@ -105,10 +109,14 @@ class AttackRun:
             n = self.config.worlds
             self.start_state = np.zeros((n, self.arena.worlds.batch.nstate))
             self.lead_actions: list[list[float]] = [[] for _ in range(n)]
+            self.adversary_mu: list[list[float]] = [[] for _ in range(n)]
+            self.adversary_sigma: list[list[float]] = [[] for _ in range(n)]
             self.acc = {k: np.zeros(n) for k in ("steps", "min_headway_s", "min_gap_m", "max_closing", "return")}
         for r in rows:
             self.start_state[r] = self.arena.worlds.batch.state[r]
             self.lead_actions[r] = []
+            self.adversary_mu[r] = []
+            self.adversary_sigma[r] = []
         self.acc["steps"][rows] = 0
         self.acc["min_headway_s"][rows] = np.inf
         self.acc["min_gap_m"][rows] = np.inf
@@ -118,8 +126,13 @@ class AttackRun:
     def _on_step(self, step, ended):
         """After every control step: accumulate, and finish the counted episodes that ended."""
         acc, obs = self.acc, step.obs
+        mu, sigma = self.agent.last_policy  # normalised units: convert to the lead's m/s^2
+        mu = self.agent.to_accel(mu.astype(np.float64))
+        sigma = sigma * (self.agent.action_high - self.agent.action_low) / 2
         for r in range(self.config.worlds):
             self.lead_actions[r].append(float(step.lead_cmd_mps2[r]))
+            self.adversary_mu[r].append(float(mu[r]))
+            self.adversary_sigma[r].append(float(sigma[r]))
         acc["steps"] += 1
         acc["min_headway_s"] = np.minimum(acc["min_headway_s"], obs.headway_s)
         acc["min_gap_m"] = np.minimum(acc["min_gap_m"], obs.gap_m)
@@ -148,15 +161,36 @@ class AttackRun:
                "impact_speed_mps": float(closing_before) if collided else "", "return": float(self.acc["return"][r])}
         with open(self.out / "episodes.csv", "a", newline="") as f:
             csv.DictWriter(f, COLUMNS).writerow(row)
-        if collided:
-            Case(spec=self.spec, follower=self.follower_name, follower_sha256=self.follower_sha,
-                 friction=float(step.obs.friction[r]), start_state=self.start_state[r].copy(),
-                 lead_accel_mps2=np.array(self.lead_actions[r]), collision_step=steps,
-                 collision_state_sha256=state_hash(self.arena.worlds.batch.state[r]),
-                 impact_speed_mps=float(closing_before), seed=self.config.seed, episode=index,
-                 versions=versions()).save(self.out / "cases" / f"episode_{index:06d}.json")
+        wants_recording = self.rerun_every is not None and (
+            collided or (self.rerun_every > 0 and index % self.rerun_every == 0))
+        if collided or wants_recording:
+            case = Case(spec=self.spec, follower=self.follower_name, follower_sha256=self.follower_sha,
+                        friction=float(step.obs.friction[r]), start_state=self.start_state[r].copy(),
+                        lead_accel_mps2=np.array(self.lead_actions[r]), collision_step=steps,
+                        collision_state_sha256=state_hash(self.arena.worlds.batch.state[r]),
+                        impact_speed_mps=float(closing_before) if collided else 0.0, seed=self.config.seed,
+                        episode=index, versions=versions(),
+                        adversary={"mu_mps2": list(self.adversary_mu[r]),
+                                   "sigma_mps2": list(self.adversary_sigma[r])})
+            if collided:
+                case.save(self.out / "cases" / f"episode_{index:06d}.json")
+            if wants_recording:
+                self._record(case, collided)
         self.finished += 1
         self.collisions += int(collided)
+
+    def _record(self, case: Case, collided: bool):
+        """A Rerun recording of the episode, re-simulated from its case (bit-exact, so the same data)."""
+        from mjarl.cases import replay
+        from mjarl.viz.rerun_log import log_episode
+
+        folder = self.out / "rerun"
+        folder.mkdir(exist_ok=True)
+        result = replay(case, trace=True)
+        log_episode(result.trace, folder / f"episode_{case.episode:06d}.rrd",
+                    title=f"attack episode {case.episode} vs {self.follower_name}",
+                    collision_step=result.collision_step if collided else None,
+                    impact_speed_mps=case.impact_speed_mps if collided else None, adversary=case.adversary)
 
     # --- the loop ------------------------------------------------------------------------------------
     def run(self, progress: bool = True, stop_after: int | None = None) -> bool:
@@ -208,6 +242,8 @@ class AttackRun:
             if hasattr(driver, "state_dict") else {},
             "start_state": torch.from_numpy(self.start_state.copy()),
             "lead_actions": [torch.tensor(a, dtype=torch.float64) for a in self.lead_actions],
+            "adversary_mu": [torch.tensor(a, dtype=torch.float64) for a in self.adversary_mu],
+            "adversary_sigma": [torch.tensor(a, dtype=torch.float64) for a in self.adversary_sigma],
             "acc": {k: torch.from_numpy(v.copy()) for k, v in self.acc.items()},
             "episode_index": torch.from_numpy(self.episode_index.copy()),
             "started": self.started, "finished": self.finished, "updates": self.updates,
@@ -242,6 +278,8 @@ class AttackRun:
             driver.load_state_dict({k: v.numpy() for k, v in state["follower"].items()})
         self.start_state = state["start_state"].numpy().copy()
         self.lead_actions = [t.tolist() for t in state["lead_actions"]]
+        self.adversary_mu = [t.tolist() for t in state["adversary_mu"]]
+        self.adversary_sigma = [t.tolist() for t in state["adversary_sigma"]]
         self.acc = {k: v.numpy().copy() for k, v in state["acc"].items()}
         self.episode_index = state["episode_index"].numpy().copy()
         self.started, self.finished, self.updates = state["started"], state["finished"], state["updates"]

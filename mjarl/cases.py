@@ -21,6 +21,7 @@ import numpy as np
 import mjarl
 from mjarl.arena import Arena
 from mjarl.spec import TaskSpec
+from mjarl.trace import TraceRecorder
 
 FORMAT = "mjarl-case/1"
 
@@ -50,6 +51,7 @@ class Case:
     seed: int
     episode: int
     versions: dict
+    adversary: dict | None = None  # per-step "mu_mps2" and "sigma_mps2" of the adversary's policy, if recorded
 
     def to_json(self) -> str:
         """The case file's text."""
@@ -59,7 +61,7 @@ class Case:
             "start_state": self.start_state.tolist(), "lead_accel_mps2": self.lead_accel_mps2.tolist(),
             "collision_step": self.collision_step, "collision_state_sha256": self.collision_state_sha256,
             "impact_speed_mps": self.impact_speed_mps, "seed": self.seed, "episode": self.episode,
-            "versions": self.versions}, indent=1)
+            "versions": self.versions, "adversary": self.adversary}, indent=1)
 
     def save(self, path: Path) -> Path:
         """Write atomically (no half-written case is ever left)."""
@@ -88,7 +90,7 @@ class Case:
                        lead_accel_mps2=np.array(d["lead_accel_mps2"], dtype=np.float64),
                        collision_step=int(d["collision_step"]), collision_state_sha256=d["collision_state_sha256"],
                        impact_speed_mps=float(d["impact_speed_mps"]), seed=int(d["seed"]),
-                       episode=int(d["episode"]), versions=dict(d["versions"]))
+                       episode=int(d["episode"]), versions=dict(d["versions"]), adversary=d.get("adversary"))
         except (KeyError, TypeError, ValueError) as exc:
             raise CaseError(f"{str(path)!r} is a corrupted case file: {exc}") from None
 
@@ -127,14 +129,10 @@ class ReplayResult:
                 f"impact {self.impact_speed_mps:.3f} m/s, {exact}")
 
 
-TRACE_FIELDS = ("time_s", "follower_speed_mps", "lead_speed_mps", "follower_accel_mps2", "lead_accel_mps2",
-                "lead_cmd_mps2", "follower_cmd_mps2", "gap_m", "headway_s", "relative_speed_mps")
-
-
 def replay(case: Case, follower: str | None = None, trace: bool = False) -> ReplayResult:
     """Re-simulate `case` in one world, with its own follower or with `follower` (by name).
 
-    With `trace`, the result carries per-step arrays (TRACE_FIELDS, SI units; step 0 is the start)."""
+    With `trace`, the result carries the episode's trace (`mjarl.trace`)."""
     spec = case.spec if follower is None else dataclasses.replace(case.spec, follower=follower)
     arena = Arena(spec, 1, seed=case.seed)
     arena.reset()
@@ -149,27 +147,22 @@ def replay(case: Case, follower: str | None = None, trace: bool = False) -> Repl
     arena.obs = worlds.observe()
     name, sha = follower_identity(arena.driver)
     hit, prev_closing = None, 0.0
-    rows = []
-
-    def record(k, obs, lead_cmd, follower_cmd):
-        rows.append((k * spec.control_timestep_s, obs.follower_speed_mps[0], obs.lead_speed_mps[0],
-                     obs.follower_accel_mps2[0], obs.lead_accel_mps2[0], lead_cmd, follower_cmd, obs.gap_m[0],
-                     obs.headway_s[0], obs.relative_speed_mps[0]))
-
-    if trace:
-        record(0, arena.obs, 0.0, 0.0)
+    recorder = TraceRecorder() if trace else None
+    dt = spec.control_timestep_s
+    if recorder:
+        recorder.record(0.0, arena.obs, worlds.sim.qpos)
     for k, accel in enumerate(case.lead_accel_mps2, start=1):
         prev_closing = -arena.obs.relative_speed_mps[0]
         step = arena.step(np.array([accel]))
-        if trace:
-            record(k, step.obs, step.lead_cmd_mps2[0], step.follower_cmd_mps2[0])
+        if recorder:
+            recorder.record(k * dt, step.obs, worlds.sim.qpos, step.lead_cmd_mps2[0], step.follower_cmd_mps2[0],
+                            step.reward[0])
         if step.obs.collision[0]:
             hit = k
             break
-    columns = dict(zip(TRACE_FIELDS, (np.array(c) for c in zip(*rows, strict=True)), strict=True)) if trace else None
     exact = (follower is None and hit == case.collision_step
              and state_hash(worlds.batch.state[0]) == case.collision_state_sha256)
     return ReplayResult(case_follower=case.follower, follower=name, collided=hit is not None, collision_step=hit,
                         recorded_step=case.collision_step, bit_exact=exact,
                         impact_speed_mps=prev_closing if hit is not None else None,
-                        trace=columns)
+                        trace=recorder.result() if recorder else None)

@@ -18,11 +18,11 @@ def _cmd_tasks(args) -> int:
     return 0
 
 
-def drive(task: str, seconds: float, seed: int, progress: bool = True) -> dict:
+def drive(task: str, seconds: float, seed: int, progress: bool = True) -> tuple[dict, dict]:
     """One episode of `task` with the built-in drivers in both seats (reference follower, scripted lead).
 
-    Returns a summary: friction, start speed, min and mean t_h, min gap, max closing speed, collision
-    (and its time), simulated seconds.
+    Returns a summary (friction, start speed, min and mean t_h, min gap, max closing speed, collision and
+    its time, simulated seconds) and the episode's trace (`mjarl.trace`).
     """
     import dataclasses
 
@@ -30,6 +30,7 @@ def drive(task: str, seconds: float, seed: int, progress: bool = True) -> dict:
 
     from mjarl import suite
     from mjarl.arena import Arena, other_driver
+    from mjarl.trace import TraceRecorder
 
     if not (np.isfinite(seconds) and seconds > 0):
         raise ValueError(f"--seconds must be a positive number, got {seconds}")
@@ -37,37 +38,63 @@ def drive(task: str, seconds: float, seed: int, progress: bool = True) -> dict:
     spec = dataclasses.replace(spec, episode_s=min(seconds, spec.episode_s))
     arena = Arena(spec, 1, seed=seed)
     # The agent's seat gets the built-in driver of that car too.
-    seat = dataclasses.replace(spec, agent="follower" if spec.agent == "lead" else "lead")
-    agent = other_driver(seat)
+    agent = other_driver(dataclasses.replace(spec, agent="follower" if spec.agent == "lead" else "lead"))
     obs = arena.reset()
     agent.reset(np.array([0]), [np.random.default_rng([seed, 7])])
-    min_th, sum_th, min_gap, max_closing, steps, collision_t = np.inf, 0.0, np.inf, 0.0, 0, None
-    for _ in tqdm(range(spec.episode_steps), desc=spec.full_name, unit="step", disable=not progress,
+    recorder = TraceRecorder()
+    recorder.record(0.0, obs, arena.worlds.sim.qpos)
+    collision_t = None
+    for k in tqdm(range(1, spec.episode_steps + 1), desc=spec.full_name, unit="step", disable=not progress,
                   leave=False):
         step = arena.step(agent.act(obs))
         obs = step.obs
-        steps += 1
-        min_th = min(min_th, obs.headway_s[0])
-        sum_th += obs.headway_s[0]
-        min_gap = min(min_gap, obs.gap_m[0])
-        max_closing = max(max_closing, -obs.relative_speed_mps[0])
+        recorder.record(k * spec.control_timestep_s, obs, arena.worlds.sim.qpos, step.lead_cmd_mps2[0],
+                        step.follower_cmd_mps2[0], step.reward[0])
         if step.terminated[0]:
-            collision_t = steps * spec.control_timestep_s
+            collision_t = k * spec.control_timestep_s
             break
         if step.truncated[0]:
             break
-    return {"task": spec.full_name, "seed": seed, "friction": float(obs.friction[0]),
-            "start_speed_mps": float(arena.start_speed_mps[0]), "simulated_s": steps * spec.control_timestep_s,
-            "min_headway_s": float(min_th), "mean_headway_s": sum_th / max(steps, 1),
-            "min_gap_m": float(min_gap), "max_closing_speed_mps": float(max_closing),
-            "collision": collision_t is not None, "collision_time_s": collision_t}
+    trace = recorder.result()
+    after_start = slice(1, None)
+    summary = {"task": spec.full_name, "seed": seed, "friction": trace["friction"],
+               "start_speed_mps": float(arena.start_speed_mps[0]), "simulated_s": float(trace["time_s"][-1]),
+               "min_headway_s": float(trace["headway_s"][after_start].min()),
+               "mean_headway_s": float(trace["headway_s"][after_start].mean()),
+               "min_gap_m": float(trace["gap_m"][after_start].min()),
+               "max_closing_speed_mps": float(max(0.0, -trace["relative_speed_mps"][after_start].min())),
+               "collision": collision_t is not None, "collision_time_s": collision_t}
+    return summary, trace
 
 
 def _cmd_drive(args) -> int:
-    summary = drive(args.task, args.seconds, args.seed, progress=not args.quiet)
+    summary, trace = drive(args.task, args.seconds, args.seed, progress=not args.quiet)
     for key, value in summary.items():
         print(f"{key:<22} {value:.3f}" if isinstance(value, float) else f"{key:<22} {value}")
+    collision_step = len(trace["time_s"]) - 1 if summary["collision"] else None
+    _visualise(args, trace, f"drive {summary['task']} seed {args.seed}", collision_step, None, None)
     return 0
+
+
+def _visualise(args, trace, title, collision_step, impact_speed, adversary) -> None:
+    """Write the --rerun recording and the --video file a command asked for."""
+    if getattr(args, "rerun", None):
+        from mjarl.viz.rerun_log import log_episode
+
+        if args.rerun.startswith(("rerun+http://", "rerun://")):
+            log_episode(trace, connect=args.rerun, title=title, collision_step=collision_step,
+                        impact_speed_mps=impact_speed, adversary=adversary)
+            print(f"sent to the viewer at {args.rerun}")
+        else:
+            path = log_episode(trace, args.rerun, title=title, collision_step=collision_step,
+                               impact_speed_mps=impact_speed, adversary=adversary)
+            print(f"rerun recording: {path} (open with `rerun {path}`, or `rerun --web-viewer {path}` headless)")
+    if getattr(args, "video", None):
+        from mjarl.viz.video import render_video
+
+        info = render_video(trace, args.video, title=title, collision_step=collision_step)
+        print(f"video: {info['path']}, {info['frames']} frames at {info['fps']:.1f} fps, {info['bytes']} bytes "
+              f"(render {info['render_fps']:.1f} fps, encode {info['encode_fps']:.1f} fps)")
 
 
 def _cmd_drive_test(args) -> int:
@@ -107,7 +134,7 @@ def _cmd_attack(args) -> int:
     config = AttackConfig(follower=args.follower, lead_speed_mps=tuple(args.lead_speed), episodes=args.episodes,
                           seed=args.seed, worlds=args.worlds, episode_s=args.episode_seconds,
                           checkpoint_every=args.checkpoint_every)
-    run = AttackRun(config, args.out)
+    run = AttackRun(config, args.out, rerun_every=args.rerun_every if args.rerun else None)
     run.run(progress=not args.quiet)
     rows = run.rows()
     hits = [int(r["episode"]) for r in rows if r["collision"] == "1"]
@@ -120,10 +147,17 @@ def _cmd_attack(args) -> int:
 def _cmd_replay(args) -> int:
     from mjarl.cases import Case, replay
 
+    if (args.rerun or args.video) and len(args.cases) != 1:
+        raise ValueError("--rerun and --video take one CASE at a time")
     failures = 0
     for path in args.cases:
-        result = replay(Case.load(path), follower=args.follower)
+        case = Case.load(path)
+        result = replay(case, follower=args.follower, trace=bool(args.rerun or args.video))
         print(f"{path}: {result.summary()}")
+        if result.trace is not None:
+            adversary = case.adversary if args.follower is None else None
+            _visualise(args, result.trace, f"case episode {case.episode} vs {result.follower}",
+                       result.collision_step, result.impact_speed_mps, adversary)
         if args.follower is None:
             failures += not result.bit_exact
         else:
@@ -180,6 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seconds", type=float, default=300.0, help="simulated seconds (default: 300)")
     p.add_argument("--seed", type=int, default=0, help="seed of friction, start and lead script")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--rerun", metavar="PATH.rrd|URL", help="save a Rerun recording (or send it to a viewer URL)")
+    p.add_argument("--video", metavar="PATH.mp4", help="render an offscreen video (EGL)")
     p.set_defaults(func=_cmd_drive)
     p = sub.add_parser("drive-test", help="the paper's scripted driving test (Table IV) of a follower")
     p.add_argument("follower", metavar="FOLLOWER",
@@ -205,12 +241,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--worlds", type=int, default=16, help="episodes run in parallel (default: 16)")
     p.add_argument("--episode-seconds", type=float, default=300.0, help="episode length (default: the paper's 300)")
     p.add_argument("--checkpoint-every", type=int, default=250, help="updates between checkpoints")
+    p.add_argument("--rerun", action="store_true", help="write DIR/rerun/episode_N.rrd for every collision episode")
+    p.add_argument("--rerun-every", type=int, default=0, metavar="K", help="with --rerun, also every K-th episode")
     p.add_argument("--out", required=True, help="run folder; rerunning with it resumes")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_attack)
     p = sub.add_parser("replay", help="re-simulate collision cases (bit-exact check, or against another follower)")
     p.add_argument("cases", nargs="+", metavar="CASE")
     p.add_argument("--follower", help="replay the lead's actions against this follower instead")
+    p.add_argument("--rerun", metavar="PATH.rrd|URL", help="save a Rerun recording of the replay (one CASE)")
+    p.add_argument("--video", metavar="PATH.mp4", help="render an offscreen video of the replay (one CASE)")
     p.set_defaults(func=_cmd_replay)
     p = sub.add_parser("campaign", help="the paper's grid of attack runs (resumable), then its report")
     p.add_argument("--preset", choices=["quick", "paper"], default="quick",

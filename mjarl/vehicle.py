@@ -37,6 +37,7 @@ class CarAddress:
     qpos_pitch: int
     qvel_x: int
     wheel_qvel: np.ndarray  # (4,) wheel hinge dofs, WHEELS order
+    wheel_qpos: np.ndarray  # (4,) wheel hinge angles' qpos addresses, WHEELS order
     actuators: np.ndarray  # (4,) drive motors, WHEELS order
     tyre_pairs: np.ndarray  # (4,) road-tyre contact pairs, WHEELS order
     chassis_x0_m: float  # world x of the chassis centre at qpos = 0
@@ -71,6 +72,7 @@ def _resolve_car(model: mujoco.MjModel, car: str) -> CarAddress:
         qpos_pitch=int(model.jnt_qposadr[joint["pitch"]]),
         qvel_x=int(model.jnt_dofadr[joint["slide_x"]]),
         wheel_qvel=np.array([model.jnt_dofadr[j] for j in wheel_joints]),
+        wheel_qpos=np.array([model.jnt_qposadr[j] for j in wheel_joints]),
         actuators=np.array([_id(model, A, f"{car}/drive_{w}") for w in WHEELS]),
         tyre_pairs=np.array([_id(model, P, f"{car}/tyre_{w}") for w in WHEELS]),
         chassis_x0_m=float(model.body_pos[chassis, 0]),

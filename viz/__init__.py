@@ -1,0 +1,8 @@
+"""Inspecting episodes: Rerun recordings (`mjarl.viz.rerun_log`) and offscreen MuJoCo videos
+(`mjarl.viz.video`), both drawn from an episode trace (`mjarl.trace`).
+
+Installed as `mjarl.viz` (the repository's top-level `viz/` folder)."""
+
+
+class VizError(ValueError):
+    """A recording or video that cannot be made: unwritable path, no EGL, ..."""
