@@ -203,6 +203,13 @@ def _cmd_report(args) -> int:
     return 0
 
 
+def _cmd_bench(args) -> int:
+    from mjarl import bench
+
+    print(bench.run(tuple(args.worlds), args.seconds, args.threads))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="mjarl", description=__doc__)
@@ -270,6 +277,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir", metavar="DIR")
     p.add_argument("--drive-test-hours", type=float, default=1.0)
     p.set_defaults(func=_cmd_report)
+    p = sub.add_parser("bench", help="control steps/s of each layer of the closed loop, as ratios to physics")
+    p.add_argument("--worlds", type=int, nargs="+", default=[1, 16, 64, 256])
+    p.add_argument("--seconds", type=float, default=2.0, help="measuring time per cell")
+    p.add_argument("--threads", type=int, default=1, help="Batch threads")
+    p.set_defaults(func=_cmd_bench)
     return parser
 
 
