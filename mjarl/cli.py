@@ -89,6 +89,10 @@ def _visualise(args, trace, title, collision_step, impact_speed, adversary) -> N
             path = log_episode(trace, args.rerun, title=title, collision_step=collision_step,
                                impact_speed_mps=impact_speed, adversary=adversary)
             print(f"rerun recording: {path} (open with `rerun {path}`, or `rerun --web-viewer {path}` headless)")
+    if getattr(args, "plot", None):
+        from mjarl.viz.plots import episode_traces
+
+        print(f"plot: {episode_traces(trace, args.plot, title)}")
     if getattr(args, "video", None):
         from mjarl.viz.video import render_video
 
@@ -147,12 +151,12 @@ def _cmd_attack(args) -> int:
 def _cmd_replay(args) -> int:
     from mjarl.cases import Case, replay
 
-    if (args.rerun or args.video) and len(args.cases) != 1:
-        raise ValueError("--rerun and --video take one CASE at a time")
+    if (args.rerun or args.video or args.plot) and len(args.cases) != 1:
+        raise ValueError("--rerun, --video and --plot take one CASE at a time")
     failures = 0
     for path in args.cases:
         case = Case.load(path)
-        result = replay(case, follower=args.follower, trace=bool(args.rerun or args.video))
+        result = replay(case, follower=args.follower, trace=bool(args.rerun or args.video or args.plot))
         print(f"{path}: {result.summary()}")
         if result.trace is not None:
             adversary = case.adversary if args.follower is None else None
@@ -223,6 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--rerun", metavar="PATH.rrd|URL", help="save a Rerun recording (or send it to a viewer URL)")
     p.add_argument("--video", metavar="PATH.mp4", help="render an offscreen video (EGL)")
+    p.add_argument("--plot", metavar="PATH.png", help="plot v, a and t_h of the episode")
     p.set_defaults(func=_cmd_drive)
     p = sub.add_parser("drive-test", help="the paper's scripted driving test (Table IV) of a follower")
     p.add_argument("follower", metavar="FOLLOWER",
@@ -258,6 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--follower", help="replay the lead's actions against this follower instead")
     p.add_argument("--rerun", metavar="PATH.rrd|URL", help="save a Rerun recording of the replay (one CASE)")
     p.add_argument("--video", metavar="PATH.mp4", help="render an offscreen video of the replay (one CASE)")
+    p.add_argument("--plot", metavar="PATH.png", help="plot v, a and t_h of the replay (one CASE)")
     p.set_defaults(func=_cmd_replay)
     p = sub.add_parser("campaign", help="the paper's grid of attack runs (resumable), then its report")
     p.add_argument("--preset", choices=["quick", "paper"], default="quick",

@@ -130,3 +130,13 @@ def test_replay_of_a_missing_case_is_a_clear_error(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "mjarl", "replay", str(tmp_path / "nope.json")],
                           capture_output=True, text=True)
     assert proc.returncode == 2 and "does not exist" in proc.stderr
+
+
+def test_replay_plots_a_case_as_png(collision, tmp_path):
+    out, _, _ = collision
+    case = sorted((out / "cases").glob("*.json"))[0]
+    png = tmp_path / "case.png"
+    proc = subprocess.run([sys.executable, "-m", "mjarl", "replay", str(case), "--plot", str(png)],
+                          env={**os.environ, "PYTHONPATH": str(TESTS)}, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000

@@ -1,0 +1,132 @@
+"""Plots of episodes and campaigns (PNG), drawn from the same traces as the Rerun recordings and videos."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _draw_trace(axes, trace: dict, title: str) -> None:
+    """v, a and t_h of one episode on three stacked axes."""
+    t = trace["time_s"]
+    axes[0].plot(t, trace["lead_speed_mps"], label="lead")
+    axes[0].plot(t, trace["follower_speed_mps"], label="follower")
+    axes[1].plot(t, trace["lead_accel_mps2"], label="lead")
+    axes[1].plot(t, trace["follower_accel_mps2"], label="follower")
+    axes[2].plot(t, trace["headway_s"], color="k")
+    axes[2].set_ylim(0, 4)
+    axes[1].set_ylim(-10, 4)
+    axes[0].set_title(title, fontsize=9)
+    axes[2].set_xlabel("time in episode, s")
+    axes[0].set_ylabel("v, m/s")
+    axes[1].set_ylabel("a, m/s^2")
+    axes[2].set_ylabel("t_h, s")
+    axes[0].legend(fontsize=8)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+
+
+def episode_traces(trace: dict, path: Path, title: str = "") -> Path:
+    """One episode's v, a and t_h traces as a PNG (e.g. `mjarl replay CASE --plot out.png`)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(3, 1, figsize=(6, 7), sharex=True)
+    _draw_trace(axes, trace, title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def min_headway_over_training(cells, path: Path) -> Path:
+    """Fig. 3: minimum t_h per episode over training (mean ± std over runs; rolling mean of 1/50 run)."""
+    plt = _pyplot()
+    from mjarl.report import group
+
+    groups = group(cells)
+    speeds = sorted({s for _, s in groups})
+    fig, axes = plt.subplots(1, len(speeds), figsize=(5 * len(speeds), 3.6), squeeze=False, sharey=True)
+    for ax, speed in zip(axes[0], speeds, strict=True):
+        for (follower, s), runs in sorted(groups.items()):
+            if s != speed:
+                continue
+            n = min(len(c["rows"]) for c in runs)
+            th = np.array([[float(r["min_headway_s"]) for r in c["rows"][:n]] for c in runs])
+            window = max(1, n // 50)
+            kernel = np.ones(window) / window
+            smooth = np.array([np.convolve(t, kernel, mode="valid") for t in th])
+            x = np.arange(smooth.shape[1]) + window - 1
+            mean, std = smooth.mean(0), smooth.std(0)
+            ax.plot(x, mean, label=f"{follower} ({len(runs)} runs)")
+            ax.fill_between(x, mean - std, mean + std, alpha=0.25)
+        ax.set_title(f"v_lead in [{speed[0]:g}, {speed[1]:g}] m/s")
+        ax.set_xlabel("episode")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("minimum t_h per episode, s")
+    axes[0][0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def collision_traces(cells, path: Path, most: int = 4) -> Path | None:
+    """Fig. 4: traces of up to `most` collisions (the first and the last collision of the first runs that
+    had any), replayed from their case files."""
+    plt = _pyplot()
+    from mjarl.cases import Case, replay
+
+    chosen = []
+    for c in cells:
+        hits = sorted((c["folder"] / "cases").glob("*.json"))
+        chosen += [(c, p) for p in dict.fromkeys([hits[0], hits[-1]] if hits else [])]
+        if len(chosen) >= most:
+            break
+    if not chosen:
+        return None
+    chosen = chosen[:most]
+    fig, axes = plt.subplots(3, len(chosen), figsize=(4.2 * len(chosen), 7), squeeze=False, sharex="col")
+    for j, (c, case_path) in enumerate(chosen):
+        case = Case.load(case_path)
+        _draw_trace(axes[:, j], replay(case, trace=True).trace,
+                    f"{c['follower']} [{c['speed'][0]:g}, {c['speed'][1]:g}] seed {c['seed']}\n"
+                    f"episode {case.episode}, mu {case.friction:.3f}, impact {case.impact_speed_mps:.1f} m/s")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def collisions_by_friction(cells, path: Path) -> Path:
+    """Collisions per road friction value, and the share of episodes that collided at each."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 3.4))
+    followers = sorted({c["follower"] for c in cells})
+    grid = sorted({round(float(r["friction"]), 3) for c in cells for r in c["rows"]})
+    width = 0.02 / max(1, len(followers))
+    for i, follower in enumerate(followers):
+        rows = [r for c in cells if c["follower"] == follower for r in c["rows"]]
+        share = []
+        for mu in grid:
+            at = [r for r in rows if round(float(r["friction"]), 3) == mu]
+            share.append(100.0 * sum(int(r["collision"]) for r in at) / max(1, len(at)))
+        ax.bar(np.array(grid) + (i - (len(followers) - 1) / 2) * width, share, width=width, label=follower)
+    ax.set_xlabel("road friction coefficient")
+    ax.set_ylabel("episodes ending in a collision, %")
+    ax.legend()
+    ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
