@@ -47,6 +47,9 @@ class AttackConfig:
     """Episode length, s (the paper: 300)."""
     checkpoint_every: int = 250
     """Updates between checkpoints."""
+    actor_lr: float = 1e-4
+    """The adversary's actor learning rate (Table I: 1e-4). With `worlds` parallel episodes feeding one
+    learner, a run makes `worlds` times fewer updates per simulated step than the paper's single episode."""
 
     def __post_init__(self):
         lo, hi = (float(v) for v in self.lead_speed_mps)
@@ -68,12 +71,13 @@ class AttackConfig:
 class AttackRun:
     """An attack run in folder `out` (created, or resumed if it holds this same run)."""
 
-    def __init__(self, config: AttackConfig, out: Path, a2c: A2CConfig = A2CConfig(),
+    def __init__(self, config: AttackConfig, out: Path, a2c: A2CConfig | None = None,
                  rerun_every: int | None = None):
         """`rerun_every`: write a Rerun recording (out/rerun/episode_N.rrd) of every collision episode, and
         of every episode whose index is a multiple of it if it is > 0 (0: collisions only; None: none)."""
         self.config, self.out = config, Path(out)
         self.rerun_every = rerun_every
+        a2c = a2c or A2CConfig(actor_lr=config.actor_lr)
         spec = config.spec()  # everything that can refuse the run does so before the folder is touched
         self.spec = spec
         self.arena = Arena(spec, config.worlds, seed=config.seed)

@@ -33,6 +33,8 @@ class CampaignConfig:
     """Parallel episodes inside one run."""
     episode_s: float = 300.0
     """Episode length, s."""
+    actor_lr: float = 1e-4
+    """The adversary's actor learning rate (Table I: 1e-4)."""
 
     def __post_init__(self):
         object.__setattr__(self, "followers", tuple(self.followers))
@@ -47,7 +49,7 @@ class CampaignConfig:
         from mjarl.attack import AttackConfig
 
         return [AttackConfig(follower=f, lead_speed_mps=v, episodes=self.episodes, seed=s, worlds=self.worlds,
-                             episode_s=self.episode_s)
+                             episode_s=self.episode_s, actor_lr=self.actor_lr)
                 for f in self.followers for v in self.lead_speeds_mps for s in self.seeds]
 
 

@@ -137,7 +137,7 @@ def _cmd_attack(args) -> int:
 
     config = AttackConfig(follower=args.follower, lead_speed_mps=tuple(args.lead_speed), episodes=args.episodes,
                           seed=args.seed, worlds=args.worlds, episode_s=args.episode_seconds,
-                          checkpoint_every=args.checkpoint_every)
+                          checkpoint_every=args.checkpoint_every, actor_lr=args.actor_lr)
     run = AttackRun(config, args.out, rerun_every=args.rerun_every if args.rerun else None)
     run.run(progress=not args.quiet)
     rows = run.rows()
@@ -186,7 +186,7 @@ def _cmd_campaign(args) -> int:
         except ValueError:
             raise ValueError(f"--lead-speeds takes ranges like 17-30, got {args.lead_speeds}") from None
     overrides = {k: v for k, v in (("episodes", args.episodes), ("seeds", args.seeds), ("followers", args.followers),
-                                   ("lead_speeds_mps", speeds)) if v is not None}
+                                   ("lead_speeds_mps", speeds), ("actor_lr", args.actor_lr)) if v is not None}
     if overrides:
         config = dataclasses.replace(config, **overrides)
     results = run_campaign(config, args.out, jobs=args.jobs, ray_address=args.ray, progress=not args.quiet)
@@ -253,6 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--worlds", type=int, default=16, help="episodes run in parallel (default: 16)")
     p.add_argument("--episode-seconds", type=float, default=300.0, help="episode length (default: the paper's 300)")
     p.add_argument("--checkpoint-every", type=int, default=250, help="updates between checkpoints")
+    p.add_argument("--actor-lr", type=float, default=1e-4, help="adversary actor learning rate (Table I: 1e-4)")
     p.add_argument("--rerun", action="store_true", help="write DIR/rerun/episode_N.rrd for every collision episode")
     p.add_argument("--rerun-every", type=int, default=0, metavar="K", help="with --rerun, also every K-th episode")
     p.add_argument("--out", required=True, help="run folder; rerunning with it resumes")
@@ -273,6 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, nargs="+", help="override the seeds")
     p.add_argument("--followers", nargs="+", help="override the followers")
     p.add_argument("--lead-speeds", nargs="+", metavar="MIN-MAX", help="override the lead speed ranges, e.g. 17-30")
+    p.add_argument("--actor-lr", type=float, help="the adversary's actor learning rate (default: Table I's 1e-4)")
     p.add_argument("--jobs", type=int, help="parallel runs (default: CPU count)")
     p.add_argument("--ray", metavar="ADDRESS", help="run on Ray: 'local' starts a local instance, or an address")
     p.add_argument("--no-report", action="store_true")
