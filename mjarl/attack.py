@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mjarl import suite
+from mjarl import runs, suite
 from mjarl.a2c import A2C, A2CConfig
 from mjarl.arena import Arena
 from mjarl.cases import Case, follower_identity, state_hash, versions
@@ -84,15 +84,8 @@ class AttackRun:
         self.agent = A2C(self.arena, a2c, seed=config.seed)
         self.follower_name, self.follower_sha = follower_identity(self.arena.driver)
 
-        card = {"kind": "attack", **dataclasses.asdict(config), "a2c": dataclasses.asdict(a2c)}
-        card_path = self.out / "config.json"
-        if card_path.exists():
-            if json.loads(card_path.read_text()) != json.loads(json.dumps(card)):
-                raise ValueError(f"{self.out} holds another run ({card_path}); refusing to mix runs: use a new folder")
-        elif self.out.exists() and any(self.out.iterdir()):
-            raise ValueError(f"{self.out} is not empty and holds no attack run")
-        (self.out / "cases").mkdir(parents=True, exist_ok=True)
-        card_path.write_text(json.dumps(card, indent=2) + "\n")
+        runs.claim(self.out, {"kind": "attack", **dataclasses.asdict(config), "a2c": dataclasses.asdict(a2c)})
+        (self.out / "cases").mkdir(exist_ok=True)
         n = config.worlds
         self.started = n  # episode indices handed out
         self.finished = 0

@@ -8,11 +8,12 @@ cell, each in its own folder, resumable, run on local processes or on a Ray clus
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import re
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
+
+from mjarl import runs
 
 PAPER_SPEED_RANGES = ((17.0, 30.0), (12.0, 35.0), (12.0, 30.0), (17.0, 35.0))
 
@@ -87,13 +88,7 @@ def run_campaign(config: CampaignConfig, out: Path, jobs: int | None = None, ray
     """Run every cell not yet finished; `ray_address` ("local" for a local Ray instance) runs them on Ray."""
     from tqdm import tqdm
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    card = out / "campaign.json"
-    wanted = json.loads(json.dumps(dataclasses.asdict(config)))
-    if card.exists() and json.loads(card.read_text()) != wanted:
-        raise ValueError(f"{out} holds another campaign ({card}); use a new folder")
-    card.write_text(json.dumps(wanted, indent=2) + "\n")
+    out = runs.claim(out, dataclasses.asdict(config), name="campaign.json")
     cells = [(dataclasses.asdict(c), str(cell_dir(out, c))) for c in config.cells()]
     bar = tqdm(total=len(cells), desc="campaign", unit="run", disable=not progress)
     results = []

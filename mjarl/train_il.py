@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mjarl import suite, weights
+from mjarl import runs, suite, weights
 from mjarl.arena import Arena
 from mjarl.demonstrator import HumanDemonstrator
 from mjarl.nets import ILNet
@@ -84,13 +84,8 @@ def train(config: ILConfig, out: Path, progress: bool = True, stop_after: int | 
     again with the same folder resumes and gives the same weights as an uninterrupted run."""
     from tqdm import tqdm
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    config_path = out / "config.json"
     wanted = {"kind": "il", **dataclasses.asdict(config)}
-    if config_path.exists() and json.loads(config_path.read_text()) != wanted:
-        raise ValueError(f"{out} holds a run with another config ({config_path}); use a new folder")
-    config_path.write_text(json.dumps(wanted, indent=2) + "\n")
+    out = runs.claim(out, wanted)
 
     demos = out / "demonstrations.npz"
     if demos.exists():

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mjarl import suite, weights
+from mjarl import runs, suite, weights
 from mjarl.a2c import A2C, A2CConfig
 from mjarl.arena import Arena
 from mjarl.nets import scale_obs
@@ -83,13 +83,8 @@ def train(config: RLConfig, out: Path, progress: bool = True, stop_after: int | 
     from tqdm import tqdm
 
     torch.set_num_threads(1)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    config_path = out / "config.json"
     wanted = {"kind": "rl", **dataclasses.asdict(config)}
-    if config_path.exists() and json.loads(config_path.read_text()) != wanted:
-        raise ValueError(f"{out} holds a run with another config ({config_path}); use a new folder")
-    config_path.write_text(json.dumps(wanted, indent=2) + "\n")
+    out = runs.claim(out, wanted)
 
     spec = suite.get_spec("highway", "follow_scripted", initial_headway_spread_s=1.0, episode_s=config.episode_s)
     checkpoint = out / "checkpoint.pt"

@@ -92,7 +92,7 @@ def test_bad_input_is_refused_and_nothing_overwritten(small_run, tmp_path):
     assert (out / "episodes.csv").read_text() == before
     (tmp_path / "junk").mkdir()
     (tmp_path / "junk" / "notes.txt").write_text("mine")
-    with pytest.raises(ValueError, match="is not empty and holds no attack run"):
+    with pytest.raises(ValueError, match="is not empty and holds no run"):
         AttackRun(SMALL, tmp_path / "junk")
     broken = tmp_path / "broken"
     AttackRun(SMALL, broken).run(progress=False, stop_after=20)

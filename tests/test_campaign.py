@@ -45,7 +45,7 @@ def test_campaign_resumes_and_refuses_another_grid(local_campaign):
         "finished runs are not rerun"
     import dataclasses
 
-    with pytest.raises(ValueError, match="holds another campaign"):
+    with pytest.raises(ValueError, match="holds another run"):
         run_campaign(dataclasses.replace(TINY, episodes=5), out, progress=False)
 
 

@@ -43,7 +43,7 @@ def test_rl_training_runs_end_to_end_and_resumes(tmp_path):
 
 def test_a_folder_with_another_runs_config_is_refused(tmp_path):
     train_il(TINY_IL, tmp_path, progress=False, stop_after=1)
-    with pytest.raises(ValueError, match="holds a run with another config"):
+    with pytest.raises(ValueError, match="holds another run"):
         train_il(ILConfig(demo_hours=0.02, worlds=4, epochs=4), tmp_path, progress=False)
 
 
