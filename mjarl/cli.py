@@ -186,7 +186,8 @@ def _cmd_campaign(args) -> int:
         except ValueError:
             raise ValueError(f"--lead-speeds takes ranges like 17-30, got {args.lead_speeds}") from None
     overrides = {k: v for k, v in (("episodes", args.episodes), ("seeds", args.seeds), ("followers", args.followers),
-                                   ("lead_speeds_mps", speeds), ("actor_lr", args.actor_lr)) if v is not None}
+                                   ("lead_speeds_mps", speeds), ("actor_lr", args.actor_lr),
+                                   ("worlds", args.worlds)) if v is not None}
     if overrides:
         config = dataclasses.replace(config, **overrides)
     results = run_campaign(config, args.out, jobs=args.jobs, ray_address=args.ray, progress=not args.quiet)
@@ -275,6 +276,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--followers", nargs="+", help="override the followers")
     p.add_argument("--lead-speeds", nargs="+", metavar="MIN-MAX", help="override the lead speed ranges, e.g. 17-30")
     p.add_argument("--actor-lr", type=float, help="the adversary's actor learning rate (default: Table I's 1e-4)")
+    p.add_argument("--worlds", type=int, help="parallel episodes inside one run (default: 16)")
     p.add_argument("--jobs", type=int, help="parallel runs (default: CPU count)")
     p.add_argument("--ray", metavar="ADDRESS", help="run on Ray: 'local' starts a local instance, or an address")
     p.add_argument("--no-report", action="store_true")
