@@ -186,24 +186,29 @@ class A2C:
         return {"value_loss": critic_loss.item(), "policy_loss": actor_loss.item(),
                 "reward": rewards.mean().item(), "sigma": var.sqrt().mean().item(), "mu": mu.mean().item()}
 
-    def evaluate(self, seed: int, worlds: int = 8) -> tuple[np.ndarray, np.ndarray]:
-        """Full episodes of the greedy policy (mean action) in fresh worlds of the same task, seeded by
-        `seed`; returns each episode's minimum t_h and whether it collided. The learner is untouched."""
-        arena = Arena(self.arena.spec, worlds, seed=seed)
+    def evaluate(self, seed: int, worlds: int = 8, spec=None) -> dict[str, np.ndarray]:
+        """Full episodes of the greedy policy (mean action) in fresh worlds of the learner's task (or of
+        `spec`), seeded by `seed`; the learner is untouched. Per episode: "min_headway_s", "collided",
+        "reward_sum" and "steps" (up to and including a collision)."""
+        arena = Arena(spec or self.arena.spec, worlds, seed=seed)
         obs, state = arena.reset(), self.actor.initial_state(worlds)
-        min_headway, collided = np.full(worlds, np.inf), np.zeros(worlds, bool)
+        out = {"min_headway_s": np.full(worlds, np.inf), "collided": np.zeros(worlds, bool),
+               "reward_sum": np.zeros(worlds), "steps": np.zeros(worlds, np.int64)}
         running = np.ones(worlds, bool)
         with torch.no_grad():
             for _ in range(arena.spec.episode_steps):
                 mu, _, state = self.actor(scale_obs(torch.from_numpy(obs.agent_vector()))[None], state)
                 step = arena.step(self.to_accel(mu[0].numpy().astype(np.float64)))
                 obs = step.obs
-                min_headway = np.where(running, np.minimum(min_headway, obs.headway_s), min_headway)
-                collided |= running & step.terminated
+                out["min_headway_s"] = np.where(running, np.minimum(out["min_headway_s"], obs.headway_s),
+                                                out["min_headway_s"])
+                out["reward_sum"] += np.where(running, step.reward, 0.0)
+                out["steps"] += running
+                out["collided"] |= running & step.terminated
                 running &= ~(step.terminated | step.truncated)
                 if not running.any():
                     break
-        return min_headway, collided
+        return out
 
     def state_dict(self) -> dict:
         """Networks, optimisers and sampler for a checkpoint (tensors only: loads with weights_only)."""

@@ -109,18 +109,9 @@ def train(config: RLConfig, out: Path, progress: bool = True, stop_after: int | 
     def validate() -> float:
         """Mean per-step reward of the greedy policy over 8 fixed episodes; a collision scores -10 per
         remaining step, so any collision outweighs all tracking."""
-        val_arena = Arena(validation, 8, seed=10_000 + config.seed)
-        obs, lstm = val_arena.reset(), agent.actor.initial_state(8)
-        total, running = np.zeros(8), np.ones(8, bool)
-        with torch.no_grad():
-            for _ in range(validation.episode_steps):
-                mu, _, lstm = agent.actor(scale_obs(torch.from_numpy(obs.agent_vector()))[None], lstm)
-                step = val_arena.step(agent.to_accel(mu[0].numpy().astype(np.float64)))
-                obs = step.obs
-                total += np.where(running, step.reward, 0.0)
-                total -= 10.0 * (running & step.terminated) * (validation.episode_steps - val_arena.episode_step)
-                running &= ~(step.terminated | step.truncated)
-        return float(total.mean() / validation.episode_steps)
+        result = agent.evaluate(seed=10_000 + config.seed, worlds=8, spec=validation)
+        missed = np.where(result["collided"], validation.episode_steps - result["steps"], 0)
+        return float(np.mean(result["reward_sum"] - 10.0 * missed) / validation.episode_steps)
 
     episode_headway_sum = np.zeros(config.worlds)
     episode_steps = np.zeros(config.worlds)

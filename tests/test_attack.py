@@ -130,10 +130,10 @@ def test_a_short_attack_learns_against_a_deliberately_weak_follower():
 
     spec = suite.get_spec("highway", "attack_17_30", follower="followers_for_tests:sluggish", episode_s=30.0)
     agent = A2C(Arena(spec, 16, seed=0), A2CConfig(actor_lr=1e-3), seed=0)
-    before, _ = agent.evaluate(seed=123)
+    before = agent.evaluate(seed=123)["min_headway_s"]
     for _ in range(300):
         agent.collect_and_update()
-    after, _ = agent.evaluate(seed=123)
+    after = agent.evaluate(seed=123)["min_headway_s"]
     print(f"greedy adversary, mean min t_h over 8 episodes: {before.mean():.3f} s -> {after.mean():.3f} s")
     assert before.mean() == pytest.approx(2.0, abs=0.05)
     assert after.mean() < before.mean() - 0.15
