@@ -254,13 +254,3 @@ class WorldBatch:
     def warning_counts(self) -> np.ndarray:
         """MuJoCo warnings (instability, contact buffer, ...) raised in each world since its reset, (N,)."""
         return self.batch.warning[:, :, 1].sum(axis=1)
-
-    def get_state(self, world: int) -> np.ndarray:
-        """World `world`'s full physics state (mjSTATE_INTEGRATION), for cases and checkpoints."""
-        return self._state_of(self.batch.get_data(world))
-
-    def _state_of(self, data: mujoco.MjData) -> np.ndarray:
-        spec = mujoco.mjtState.mjSTATE_INTEGRATION
-        state = np.empty(mujoco.mj_stateSize(self.batch.get_model(0), spec))
-        mujoco.mj_getState(self.batch.get_model(0), data, state, spec)
-        return state
