@@ -72,15 +72,16 @@ class AttackRun:
     """An attack run in folder `out` (created, or resumed if it holds this same run)."""
 
     def __init__(self, config: AttackConfig, out: Path, a2c: A2CConfig | None = None,
-                 rerun_every: int | None = None):
+                 rerun_every: int | None = None, nthread: int = 1):
         """`rerun_every`: write a Rerun recording (out/rerun/episode_N.rrd) of every collision episode, and
-        of every episode whose index is a multiple of it if it is > 0 (0: collisions only; None: none)."""
+        of every episode whose index is a multiple of it if it is > 0 (0: collisions only; None: none).
+        `nthread`: MuJoCo threads stepping the worlds."""
         self.config, self.out = config, Path(out)
         self.rerun_every = rerun_every
         a2c = a2c or A2CConfig(actor_lr=config.actor_lr)
         spec = config.spec()  # everything that can refuse the run does so before the folder is touched
         self.spec = spec
-        self.arena = Arena(spec, config.worlds, seed=config.seed)
+        self.arena = Arena(spec, config.worlds, seed=config.seed, nthread=nthread)
         self.agent = A2C(self.arena, a2c, seed=config.seed)
         self.follower_name, self.follower_sha = follower_identity(self.arena.driver)
 
@@ -103,18 +104,16 @@ class AttackRun:
     # --- per-episode bookkeeping -------------------------------------------------------------------
     def _new_episode_records(self, rows):
         if not hasattr(self, "start_state"):
-            n = self.config.worlds
+            n, steps = self.config.worlds, self.spec.episode_steps
             self.start_state = np.zeros((n, self.arena.worlds.batch.nstate))
-            self.lead_actions: list[list[float]] = [[] for _ in range(n)]
-            self.adversary_mu: list[list[float]] = [[] for _ in range(n)]
-            self.adversary_sigma: list[list[float]] = [[] for _ in range(n)]
-            self.acc = {k: np.zeros(n) for k in ("steps", "min_headway_s", "min_gap_m", "max_closing", "return")}
-        for r in rows:
-            self.start_state[r] = self.arena.worlds.batch.state[r]
-            self.lead_actions[r] = []
-            self.adversary_mu[r] = []
-            self.adversary_sigma[r] = []
-        self.acc["steps"][rows] = 0
+            # Columnar per-step records, (worlds, episode steps): a world's episode so far is row[:steps].
+            self.lead_actions = np.zeros((n, steps))
+            self.adversary_mu = np.zeros((n, steps))
+            self.adversary_sigma = np.zeros((n, steps))
+            self.steps = np.zeros(n, dtype=np.int64)
+            self.acc = {k: np.zeros(n) for k in ("min_headway_s", "min_gap_m", "max_closing", "return")}
+        self.start_state[rows] = self.arena.worlds.batch.state[rows]
+        self.steps[rows] = 0
         self.acc["min_headway_s"][rows] = np.inf
         self.acc["min_gap_m"][rows] = np.inf
         self.acc["max_closing"][rows] = 0.0
@@ -124,13 +123,11 @@ class AttackRun:
         """After every control step: accumulate, and finish the counted episodes that ended."""
         acc, obs = self.acc, step.obs
         mu, sigma = self.agent.last_policy  # normalised units: convert to the lead's m/s^2
-        mu = self.agent.to_accel(mu.astype(np.float64))
-        sigma = sigma * (self.agent.action_high - self.agent.action_low) / 2
-        for r in range(self.config.worlds):
-            self.lead_actions[r].append(float(step.lead_cmd_mps2[r]))
-            self.adversary_mu[r].append(float(mu[r]))
-            self.adversary_sigma[r].append(float(sigma[r]))
-        acc["steps"] += 1
+        every, at = np.arange(self.config.worlds), self.steps
+        self.lead_actions[every, at] = step.lead_cmd_mps2
+        self.adversary_mu[every, at] = self.agent.to_accel(mu.astype(np.float64))
+        self.adversary_sigma[every, at] = sigma * (self.agent.action_high - self.agent.action_low) / 2
+        self.steps += 1
         acc["min_headway_s"] = np.minimum(acc["min_headway_s"], obs.headway_s)
         acc["min_gap_m"] = np.minimum(acc["min_gap_m"], obs.gap_m)
         acc["max_closing"] = np.maximum(acc["max_closing"], -obs.relative_speed_mps)
@@ -150,7 +147,7 @@ class AttackRun:
 
     def _finish_episode(self, r, index, step, closing_before):
         collided = bool(step.obs.collision[r])
-        steps = int(self.acc["steps"][r])
+        steps = int(self.steps[r])
         row = {"episode": index, "world": int(r), "friction": float(step.obs.friction[r]), "collision": int(collided),
                "collision_time_s": steps * self.spec.control_timestep_s if collided else "",
                "steps": steps, "min_headway_s": float(self.acc["min_headway_s"][r]),
@@ -163,12 +160,12 @@ class AttackRun:
         if collided or wants_recording:
             case = Case(spec=self.spec, follower=self.follower_name, follower_sha256=self.follower_sha,
                         friction=float(step.obs.friction[r]), start_state=self.start_state[r].copy(),
-                        lead_accel_mps2=np.array(self.lead_actions[r]), collision_step=steps,
+                        lead_accel_mps2=self.lead_actions[r, :steps].copy(), collision_step=steps,
                         collision_state_sha256=state_hash(self.arena.worlds.batch.state[r]),
                         impact_speed_mps=float(closing_before) if collided else 0.0, seed=self.config.seed,
                         episode=index, versions=versions(),
-                        adversary={"mu_mps2": list(self.adversary_mu[r]),
-                                   "sigma_mps2": list(self.adversary_sigma[r])})
+                        adversary={"mu_mps2": self.adversary_mu[r, :steps].tolist(),
+                                   "sigma_mps2": self.adversary_sigma[r, :steps].tolist()})
             if collided:
                 case.save(self.out / "cases" / f"episode_{index:06d}.json")
             if wants_recording:
@@ -238,10 +235,10 @@ class AttackRun:
             "follower": {k: torch.from_numpy(v) for k, v in driver.state_dict().items()}
             if hasattr(driver, "state_dict") else {},
             "start_state": torch.from_numpy(self.start_state.copy()),
-            "lead_actions": [torch.tensor(a, dtype=torch.float64) for a in self.lead_actions],
-            "adversary_mu": [torch.tensor(a, dtype=torch.float64) for a in self.adversary_mu],
-            "adversary_sigma": [torch.tensor(a, dtype=torch.float64) for a in self.adversary_sigma],
-            "acc": {k: torch.from_numpy(v.copy()) for k, v in self.acc.items()},
+            **{name: [torch.from_numpy(row[:k].copy()) for row, k in zip(getattr(self, name), self.steps, strict=True)]
+               for name in ("lead_actions", "adversary_mu", "adversary_sigma")},
+            "acc": {"steps": torch.from_numpy(self.steps.copy()),
+                    **{k: torch.from_numpy(v.copy()) for k, v in self.acc.items()}},
             "episode_index": torch.from_numpy(self.episode_index.copy()),
             "started": self.started, "finished": self.finished, "updates": self.updates,
             "closing": torch.from_numpy(self.closing.copy()),
@@ -274,10 +271,14 @@ class AttackRun:
         if state["follower"]:
             driver.load_state_dict({k: v.numpy() for k, v in state["follower"].items()})
         self.start_state = state["start_state"].numpy().copy()
-        self.lead_actions = [t.tolist() for t in state["lead_actions"]]
-        self.adversary_mu = [t.tolist() for t in state["adversary_mu"]]
-        self.adversary_sigma = [t.tolist() for t in state["adversary_sigma"]]
-        self.acc = {k: v.numpy().copy() for k, v in state["acc"].items()}
+        acc = {k: v.numpy().copy() for k, v in state["acc"].items()}
+        self.steps = acc.pop("steps").astype(np.int64)
+        self.acc = acc
+        for name in ("lead_actions", "adversary_mu", "adversary_sigma"):
+            records = getattr(self, name)
+            records[:] = 0.0
+            for row, saved in zip(records, state[name], strict=True):
+                row[: len(saved)] = saved.numpy()
         self.episode_index = state["episode_index"].numpy().copy()
         self.started, self.finished, self.updates = state["started"], state["finished"], state["updates"]
         self.closing = state["closing"].numpy().copy()

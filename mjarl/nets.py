@@ -47,14 +47,18 @@ class Actor(nn.Module):
         where the LSTM state is zeroed. Returns mu (T, N), var (T, N) and the final state."""
         x = self.body(obs)
         h, c = state
+        # One LSTM call per stretch of steps in which no episode starts (a rollout is usually one stretch);
+        # at a stretch's first step the state of the worlds that start an episode there is zeroed.
+        steps = x.shape[0]
+        cuts = [0] if starts is None else [0, *(torch.nonzero(starts[1:].any(dim=1)).flatten() + 1).tolist()]
         outputs = []
-        for t in range(x.shape[0]):
+        for first, end in zip(cuts, [*cuts[1:], steps], strict=True):
             if starts is not None:
-                keep = (~starts[t]).float()[None, :, None]
+                keep = (~starts[first]).to(x.dtype)[None, :, None]
                 h, c = h * keep, c * keep
-            out, (h, c) = self.lstm(x[t : t + 1], (h, c))
+            out, (h, c) = self.lstm(x[first:end], (h, c))
             outputs.append(out)
-        y = torch.cat(outputs)
+        y = outputs[0] if len(outputs) == 1 else torch.cat(outputs)
         mu = torch.tanh(self.mu(y)).squeeze(-1)
         var = nn.functional.softplus(self.var(y)).squeeze(-1) + VARIANCE_FLOOR
         return mu, var, (h, c)

@@ -55,6 +55,30 @@ def test_outputs_are_tanh_mean_and_softplus_variance(agent):
         assert torch.allclose(var, torch.nn.functional.softplus(agent.actor.var(h)).squeeze(-1) + 1e-4)
 
 
+def test_episode_starts_zero_the_lstm_state_exactly_as_step_by_step(agent):
+    """The update runs the LSTM once per stretch without an episode start; that must equal stepping it
+    one control step at a time, zeroing a world's state where its episode starts."""
+    gen = torch.Generator().manual_seed(3)
+    steps, n = 20, 2
+    obs = torch.randn(steps, n, 4, generator=gen)
+    starts = torch.zeros(steps, n, dtype=torch.bool)
+    starts[0, 1] = starts[7, 0] = starts[13, 1] = True
+    state = tuple(torch.randn(1, n, 16, generator=gen) for _ in range(2))
+    with torch.no_grad():
+        mu, var, (h, c) = agent.actor(obs, state, starts)
+        step_state, step_mu = state, []
+        for t in range(steps):
+            m, _, step_state = agent.actor(obs[t : t + 1], step_state, starts[t : t + 1])
+            step_mu.append(m)
+    # equal up to float32 rounding (a sequence call sums in another order than single steps)
+    close = {"atol": 1e-6, "rtol": 0}
+    assert torch.allclose(mu, torch.cat(step_mu), **close)
+    assert torch.allclose(h, step_state[0], **close) and torch.allclose(c, step_state[1], **close)
+    with torch.no_grad():  # and a start really does reset: without it the outputs after step 7 differ
+        unreset, _, _ = agent.actor(obs, state, torch.zeros_like(starts))
+    assert not torch.allclose(mu[7:, 0], unreset[7:, 0]) and torch.equal(mu[:7, 0], unreset[:7, 0])
+
+
 def test_losses_match_a_hand_computation():
     x, mu, var, adv = (torch.tensor(v) for v in ([0.5, -0.2], [0.1, 0.0], [0.25, 1.0], [2.0, -1.0]))
     beta = 1e-4

@@ -1,0 +1,31 @@
+"""`mjarl bench` measures every layer on the physics workload of the attack run it records."""
+
+import numpy as np
+
+from mjarl import bench
+from mjarl.arena import Arena
+
+
+def test_recorded_steps_resimulate_the_attack_runs_physics_exactly():
+    recording = bench.Recording()
+    bench.attack(3, seconds=0.3, nthread=1, recording=recording)
+    assert len(recording) > 20
+    worlds = Arena(bench._spec(), 3, seed=0).worlds
+    checked = 0
+    for k in range(len(recording) - 1):
+        if np.any(recording.state[k + 1][:, 0] <= recording.state[k][:, 0]):
+            continue  # a world restarted between these steps (the state's first entry is its time)
+        recording.restore(worlds, k)
+        worlds.batch.step(nstep=worlds.spec.substeps)
+        qpos_qvel = slice(1, 1 + 2 * 14)  # the state's time, then qpos and qvel
+        np.testing.assert_array_equal(worlds.batch.state[:, qpos_qvel], recording.state[k + 1][:, qpos_qvel])
+        checked += 1
+    assert checked > 20
+
+
+def test_bench_reports_every_layer_as_a_ratio_to_the_physics():
+    rates = bench.layers(2, seconds=0.2)
+    assert set(rates) == {"a", "b", "c", "d", "e"}
+    assert all(r > 0 for r in rates.values())
+    table = bench.run(worlds=(2,), seconds=0.1).splitlines()
+    assert table[2].split()[0] == "2" and len(table[2].split()) == 11
