@@ -77,7 +77,11 @@ class TaskSpec:
     control_timestep_s: float = 0.04
     """Agent step, s; the physics substeps in between."""
     physics_timestep_s: float = 0.005
-    """MuJoCo timestep, s; must divide control_timestep_s."""
+    """MuJoCo timestep, s; must divide control_timestep_s. The trade, measured by
+    benchmarks/physics_settings.py: 5 ms keeps full braking within 3 % of min(6, mu g) even with locked,
+    skidding wheels; 10, 20 and 40 ms are 1.9x to 2.4x cheaper and exact while the tyres grip, but a
+    skidding car then stops 5 to 14 % short of mu g at mu <= 0.55. tests/test_physics.py runs on every
+    timestep a task selects."""
     episode_s: float = 300.0
     """Episode length, s, unless a collision ends it first."""
 

@@ -8,11 +8,16 @@ import pytest
 from mjarl import suite
 from mjarl.core import EpisodeStart, WorldBatch
 
+# Every physics setting a task can select: the physics tests run on each.
+PHYSICS_TIMESTEPS_S = sorted({suite.get_spec(d, t).physics_timestep_s for d, t in suite.ALL_TASKS})
 
-@pytest.fixture(scope="session")
-def open_spec():
-    """attack_17_30 with the lead speed limits opened to the physics' range (0 to 45 m/s)."""
-    return dataclasses.replace(suite.get_spec("highway", "attack_17_30"), lead_speed_mps=(0.0, 45.0))
+
+@pytest.fixture(scope="session", params=PHYSICS_TIMESTEPS_S, ids=lambda dt: f"physics_{dt * 1000:g}ms")
+def open_spec(request):
+    """attack_17_30 with the lead speed limits opened to the physics' range (0 to 45 m/s), at each
+    physics timestep that some task selects."""
+    return dataclasses.replace(suite.get_spec("highway", "attack_17_30"), lead_speed_mps=(0.0, 45.0),
+                               physics_timestep_s=request.param)
 
 
 def make_worlds(spec, friction, speed_mps, gap_m=500.0):
