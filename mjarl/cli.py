@@ -148,6 +148,40 @@ def _cmd_attack(args) -> int:
     return 0
 
 
+def _cmd_search(args) -> int:
+    import json
+    from pathlib import Path
+
+    from mjarl.search import SearchConfig, search
+
+    out = Path(args.out) if args.out else None
+    configs = [SearchConfig(follower=args.follower, lead_speed_mps=tuple(args.lead_speed), friction=mu,
+                            start_speed_mps=args.start_speed, horizon_s=args.horizon, segment_s=args.segment,
+                            population=args.population, iterations=args.iterations, seed=args.seed)
+               for mu in args.friction]  # all validated before anything runs
+    if out:
+        out.mkdir(parents=True, exist_ok=True)
+    summary = []
+    for config in configs:
+        result = search(config, progress=not args.quiet)
+        line = {"friction": config.friction, "min_headway_s": result.best_min_headway_s,
+                "collided": result.collided, "best_score_per_iteration": result.best_score_per_iteration,
+                "best_profile_mps2": result.best_profile_mps2.tolist()}
+        text = f"{config.follower} mu {config.friction:g}: min t_h {result.best_min_headway_s:.3f} s"
+        if result.case is not None:
+            line["impact_speed_mps"] = result.case.impact_speed_mps
+            text += f", COLLISION at step {result.case.collision_step}, impact {result.case.impact_speed_mps:.2f} m/s"
+            if out:
+                path = result.case.save(out / f"case_mu{config.friction:g}.json")
+                text += f" (case: {path})"
+        print(text)
+        summary.append(line)
+    if out:
+        fields = {k: v for k, v in vars(args).items() if k not in ("func", "out", "quiet", "command")}
+        (out / "search.json").write_text(json.dumps({"config": fields, "results": summary}, indent=1))
+    return 0
+
+
 def _cmd_replay(args) -> int:
     from mjarl.cases import Case, replay
 
@@ -260,6 +294,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="run folder; rerunning with it resumes")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_attack)
+    p = sub.add_parser("search", help="worst-case lead profiles by the cross-entropy method: a yardstick for the "
+                                      "adversary")
+    p.add_argument("--follower", default="il")
+    p.add_argument("--lead-speed", nargs=2, type=float, metavar=("VMIN", "VMAX"), default=[17.0, 30.0])
+    p.add_argument("--friction", nargs="+", type=float, default=[0.4, 0.7, 1.0], help="one search per value")
+    p.add_argument("--start-speed", type=float, default=23.5, help="both cars' start speed, m/s, at 2 s headway")
+    p.add_argument("--horizon", type=float, default=40.0, help="seconds simulated per profile")
+    p.add_argument("--segment", type=float, default=2.0, help="seconds each profile value holds")
+    p.add_argument("--population", type=int, default=64, help="profiles per iteration (parallel worlds)")
+    p.add_argument("--iterations", type=int, default=20)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="folder for search.json and a case per collision found")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_search)
     p = sub.add_parser("replay", help="re-simulate collision cases (bit-exact check, or against another follower)")
     p.add_argument("cases", nargs="+", metavar="CASE")
     p.add_argument("--follower", help="replay the lead's actions against this follower instead")

@@ -1,0 +1,38 @@
+"""The worst-case search: it finds what is there to find, and what it finds replays bit for bit."""
+
+import pytest
+
+from mjarl.cases import replay
+from mjarl.cli import main
+from mjarl.search import SearchConfig, search
+
+SMALL = {"population": 16, "iterations": 4, "horizon_s": 20.0, "friction": 0.4}
+
+
+def test_search_brings_a_sluggish_follower_closer_and_never_loses_its_best():
+    result = search(SearchConfig(follower="followers_for_tests:sluggish", **SMALL), progress=False)
+    scores = result.best_score_per_iteration
+    assert all(later <= earlier for earlier, later in zip(scores, scores[1:], strict=False))
+    # The untrained start (both cars at 23.5 m/s, 2 s apart) is at 2 s: the search must get well below it.
+    assert result.best_min_headway_s < 1.5 or result.collided
+
+
+def test_a_collision_found_is_a_case_that_replays_bit_for_bit(tmp_path):
+    result = search(SearchConfig(follower="followers_for_tests:coaster", **SMALL), progress=False)
+    assert result.collided and result.case is not None
+    path = result.case.save(tmp_path / "case.json")
+    again = replay(type(result.case).load(path))
+    assert again.collided and again.bit_exact and again.collision_step == result.case.collision_step
+
+
+@pytest.mark.parametrize("bad", [{"friction": 0.2}, {"segment_s": 0.05}, {"population": 1},
+                                 {"start_speed_mps": 40.0}, {"follower": "nobody"}])
+def test_bad_search_settings_are_refused(bad):
+    with pytest.raises(ValueError):
+        SearchConfig(**{**SMALL, **bad})
+
+
+def test_search_cli_refuses_bad_input_in_one_line(capsys, tmp_path):
+    assert main(["search", "--friction", "0.1", "--out", str(tmp_path / "s")]) == 2
+    assert "friction must be in" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()
