@@ -7,9 +7,10 @@ same model, world count and physics workload, each as a ratio to the physics alo
 
 The cost of a MuJoCo step depends on the state: a braking or skidding car adds friction-loss and slip
 constraints, and a closed-loop attack brakes far more than cars left to roll (measured here: full
-braking makes a step about 1.6x dearer than coasting). So (e) runs first and records, before every
-physics step, each world's state and brake/road arrays; (a) to (d) then re-simulate exactly those
-steps (`Recording.restore`), so each ratio prices the layers above the physics, not a lighter workload.
+braking makes a step about 1.6x dearer than coasting). So each round runs one rollout of (e), recording
+before every physics step each world's state and brake/road arrays, and then re-simulates exactly those
+steps through (b), (c), (d) and (a) (`Recording.restore`): each ratio prices the layers above the
+physics on the same workload, and, the rounds being interleaved, under the same machine conditions.
 
 The machine is shared and noisy: compare ratios within one run, not absolute rates across runs.
 """
@@ -52,6 +53,10 @@ class Recording:
     def __len__(self) -> int:
         return len(self.state)
 
+    def clear(self) -> None:
+        for field in dataclasses.fields(self):
+            getattr(self, field.name).clear()
+
 
 class _RecordingBatch:
     """A `mujoco.batch.Batch` stand-in that records each step's starting point into a `Recording`."""
@@ -72,88 +77,93 @@ class _RecordingBatch:
         return getattr(self._batch, name)
 
 
-def _rate(step, per_call: int, seconds: float, calls_max: int | None = None) -> float:
-    """Control steps per second of `step(k)` (k = 0, 1, ...), which advances `per_call` world control steps."""
-    step(0)  # warm up
-    calls, start = 1, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        step(calls if calls_max is None else calls % calls_max)
-        calls += 1
-    return (calls - 1) * per_call / (time.perf_counter() - start)
+class _Layers:
+    """The five layers of one world count, measured in paired rounds: each round runs one rollout of (e),
+    recording its physics steps, then re-simulates exactly those steps through (b), (c), (d) and (a). On a
+    shared, noisy machine every layer thus sees the same conditions, and the ratios stay meaningful."""
 
+    def __init__(self, n: int, nthread: int, out: str):
+        from mjarl.a2c import A2C
+        from mjarl.arena import Arena
+        from mjarl.attack import AttackConfig, AttackRun
 
-def attack(n: int, seconds: float, nthread: int, recording: Recording | None = None) -> float:
-    """(e): an attack run (A2C training with its per-episode bookkeeping) in a scratch folder, recording
-    its physics steps into `recording`."""
-    from mjarl.attack import AttackConfig, AttackRun
+        self.n = n
+        self.run = AttackRun(AttackConfig(follower=FOLLOWER, worlds=n, episodes=10**9, checkpoint_every=10**9),
+                             out, nthread=nthread)
+        self.recording = Recording()
+        self.run.agent.collect_and_update(on_step=self.run._on_step, on_reset=self.run._on_reset)  # allocations
+        worlds = self.run.arena.worlds
+        worlds.batch = _RecordingBatch(worlds, self.recording)
+        self.arena = Arena(_spec(), n, seed=0, nthread=nthread)  # where (b) to (d) re-simulate
+        self.networks = A2C(self.arena, seed=0)
+        self.lstm_state = self.networks.actor.initial_state(n)
+        spec = _spec()
+        self.model = copy.copy(load_highway().model)
+        self.model.opt.timestep = spec.physics_timestep_s
+        self.data = mujoco.MjData(self.model)
+        self.seconds = dict.fromkeys("abcde", 0.0)
+        self.steps = 0
 
-    with tempfile.TemporaryDirectory() as out:
-        run = AttackRun(AttackConfig(follower=FOLLOWER, worlds=n, episodes=10**9, checkpoint_every=10**9), out,
-                        nthread=nthread)
-        agent = run.agent
-        agent.collect_and_update(on_step=run._on_step, on_reset=run._on_reset)  # first calls allocate
-        if recording is not None:
-            run.arena.worlds.batch = _RecordingBatch(run.arena.worlds, recording)
-        return _rate(lambda _: agent.collect_and_update(on_step=run._on_step, on_reset=run._on_reset),
-                     n * agent.config.n_steps, seconds)
+    def e(self):
+        self.run.agent.collect_and_update(on_step=self.run._on_step, on_reset=self.run._on_reset)
 
-
-def layers(n: int, seconds: float, nthread: int = 1) -> dict[str, float]:
-    """(a) to (e) for n worlds, (a) to (d) on the physics steps that (e) recorded."""
-    from mjarl.a2c import A2C
-    from mjarl.arena import Arena
-
-    recording = Recording()
-    rates = {"e": attack(n, seconds, nthread, recording)}
-    frames = len(recording)
-    arena = Arena(_spec(), n, seed=0, nthread=nthread)
-    worlds = arena.worlds
-    agent = A2C(arena, seed=0)
-
-    def physics(k):
-        recording.restore(worlds, k)
+    def b(self, k):
+        worlds = self.arena.worlds
+        self.recording.restore(worlds, k)
         worlds.batch.step(nstep=worlds.spec.substeps)
 
-    def core(k):
-        recording.restore(worlds, k)
-        worlds.step(recording.lead_cmd[k], recording.follower_cmd[k])
+    def c(self, k):
+        worlds, rec = self.arena.worlds, self.recording
+        rec.restore(worlds, k)
+        worlds.step(rec.lead_cmd[k], rec.follower_cmd[k])
 
-    state = agent.actor.initial_state(n)
-
-    def with_networks(k):  # the networks' outputs are computed as in a run; the recorded commands are applied
-        nonlocal state
-        recording.restore(worlds, k)
+    def d(self, k):  # both networks run as in an attack; the recorded commands are applied
+        worlds, rec = self.arena.worlds, self.recording
+        rec.restore(worlds, k)
         obs = worlds.observe()
-        arena.driver.act(obs)
+        self.arena.driver.act(obs)
         with torch.no_grad():
-            _, _, state = agent.actor(torch.from_numpy(obs.agent_vector())[None], state)
-        worlds.step(recording.lead_cmd[k], recording.follower_cmd[k])
+            _, _, self.lstm_state = self.networks.actor(torch.from_numpy(obs.agent_vector())[None], self.lstm_state)
+        worlds.step(rec.lead_cmd[k], rec.follower_cmd[k])
 
-    rates["b"] = _rate(physics, n, seconds, frames)
-    rates["c"] = _rate(core, n, seconds, frames)
-    rates["d"] = _rate(with_networks, n, seconds, frames)
-    rates["a"] = bare(recording, seconds)
-    return rates
+    def a(self, k):  # the batch's worlds one after another on one MjData
+        rec, model, data = self.recording, self.model, self.data
+        for world in range(self.n):
+            mujoco.mj_setState(model, data, rec.state[k][world], mujoco.mjtState.mjSTATE_INTEGRATION)
+            model.dof_frictionloss[:] = rec.frictionloss[k][world]
+            model.pair_friction[:] = rec.pair_friction[k][world]
+            mujoco.mj_step(model, data, _spec().substeps)
+
+    def round(self):
+        """One rollout of (e), then its physics steps through (b), (c), (d) and (a)."""
+        self.recording.clear()
+        start = time.perf_counter()
+        self.e()
+        self.seconds["e"] += time.perf_counter() - start
+        for layer in "bcda":
+            step = getattr(self, layer)
+            start = time.perf_counter()
+            for k in range(len(self.recording)):
+                step(k)
+            self.seconds[layer] += time.perf_counter() - start
+        self.steps += len(self.recording) * self.n
+
+    def rates(self) -> dict[str, float]:
+        """Control steps per second of each layer so far."""
+        return {layer: self.steps / s for layer, s in self.seconds.items()}
 
 
-def bare(recording: Recording, seconds: float) -> float:
-    """(a): the recorded steps one world at a time, in the batch's order, on one MjData with `mj_step` in a
-    Python loop."""
-    spec = _spec()
-    model = copy.copy(load_highway().model)
-    model.opt.timestep = spec.physics_timestep_s
-    data = mujoco.MjData(model)
-    kind = mujoco.mjtState.mjSTATE_INTEGRATION
-    n = recording.state[0].shape[0]
-
-    def step(k):
-        frame, world = divmod(k, n)
-        mujoco.mj_setState(model, data, recording.state[frame][world], kind)
-        model.dof_frictionloss[:] = recording.frictionloss[frame][world]
-        model.pair_friction[:] = recording.pair_friction[frame][world]
-        mujoco.mj_step(model, data, spec.substeps)
-
-    return _rate(step, 1, seconds, len(recording) * n)
+def layers(n: int, seconds: float, nthread: int = 1, min_rounds: int = 2) -> dict[str, float]:
+    """(a) to (e) for n worlds, in paired rounds for about `seconds` of wall time (at least `min_rounds`)."""
+    with tempfile.TemporaryDirectory() as out:
+        bench = _Layers(n, nthread, out)
+        bench.round()  # warm-up, not counted
+        bench.seconds, bench.steps = dict.fromkeys("abcde", 0.0), 0
+        start, rounds = time.perf_counter(), 0
+        while rounds < min_rounds or time.perf_counter() - start < seconds:
+            bench.round()
+            rounds += 1
+        return bench.rates()
 
 
 def _spec():

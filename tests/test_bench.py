@@ -6,10 +6,12 @@ from mjarl import bench
 from mjarl.arena import Arena
 
 
-def test_recorded_steps_resimulate_the_attack_runs_physics_exactly():
-    recording = bench.Recording()
-    bench.attack(3, seconds=0.3, nthread=1, recording=recording)
-    assert len(recording) > 20
+def test_recorded_steps_resimulate_the_attack_runs_physics_exactly(tmp_path):
+    layers = bench._Layers(3, nthread=1, out=str(tmp_path))
+    recording = layers.recording
+    for _ in range(2):
+        layers.e()  # two rollouts, recorded
+    assert len(recording) == 2 * layers.run.agent.config.n_steps
     worlds = Arena(bench._spec(), 3, seed=0).worlds
     checked = 0
     for k in range(len(recording) - 1):
@@ -20,7 +22,7 @@ def test_recorded_steps_resimulate_the_attack_runs_physics_exactly():
         qpos_qvel = slice(1, 1 + 2 * 14)  # the state's time, then qpos and qvel
         np.testing.assert_array_equal(worlds.batch.state[:, qpos_qvel], recording.state[k + 1][:, qpos_qvel])
         checked += 1
-    assert checked > 20
+    assert checked >= 30
 
 
 def test_bench_reports_every_layer_as_a_ratio_to_the_physics():
