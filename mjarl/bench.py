@@ -174,17 +174,25 @@ def _spec():
 
 def run(worlds=(1, 16, 64, 256), seconds: float = 2.0, nthread: int = 1) -> str:
     """The table, as text."""
+    return "\n".join(table(worlds, seconds, nthread))
+
+
+def table(worlds=(1, 16, 64, 256), seconds: float = 2.0, nthread: int = 1):
+    """The table's lines, each world count's as soon as it is measured."""
+    if not worlds or any(not isinstance(n, int) or n < 1 for n in worlds):
+        raise ValueError(f"world counts must be positive integers, got {list(worlds)}")
+    if nthread < 1:
+        raise ValueError(f"threads must be >= 1, got {nthread}")
     torch.set_num_threads(1)
     spec = _spec()
-    lines = [f"mjarl bench: {os.cpu_count()} cores, mujoco {mujoco.__version__}, {spec.substeps} substeps of "
-             f"{spec.physics_timestep_s * 1000:g} ms per control step, follower {FOLLOWER}, {nthread} Batch "
-             "thread(s); (a)-(d) re-simulate the physics steps of (e)",
-             f"{'N':>5} {'(a) bare':>10} {'(b) physics':>12} {'(c) core':>10} {'(d) +nets':>10} {'(e) attack':>11}"
-             f"   ratios to (b): a, c, d, e   peak MiB"]
+    yield (f"mjarl bench: {os.cpu_count()} cores, mujoco {mujoco.__version__}, {spec.substeps} substeps of "
+           f"{spec.physics_timestep_s * 1000:g} ms per control step, follower {FOLLOWER}, {nthread} Batch "
+           "thread(s); (a)-(d) re-simulate the physics steps of (e)")
+    yield (f"{'N':>5} {'(a) bare':>10} {'(b) physics':>12} {'(c) core':>10} {'(d) +nets':>10} {'(e) attack':>11}"
+           "   ratios to (b): a, c, d, e   peak MiB")
     for n in worlds:
         r = layers(n, seconds, nthread)
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        lines.append(f"{n:>5} {r['a']:>10,.0f} {r['b']:>12,.0f} {r['c']:>10,.0f} {r['d']:>10,.0f} {r['e']:>11,.0f}"
-                     f"   {r['a'] / r['b']:.2f} {r['c'] / r['b']:.2f} {r['d'] / r['b']:.2f} {r['e'] / r['b']:.2f}"
-                     f"   {peak:,.0f}")
-    return "\n".join(lines)
+        ratios = " ".join(f"{r[k] / r['b']:.2f}" for k in "acde")
+        yield (f"{n:>5} {r['a']:>10,.0f} {r['b']:>12,.0f} {r['c']:>10,.0f} {r['d']:>10,.0f} {r['e']:>11,.0f}"
+               f"   {ratios}   {peak:,.0f}")

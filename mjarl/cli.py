@@ -245,7 +245,8 @@ def _cmd_report(args) -> int:
 def _cmd_bench(args) -> int:
     from mjarl import bench
 
-    print(bench.run(tuple(args.worlds), args.seconds, args.threads))
+    for line in bench.table(tuple(args.worlds), args.seconds, args.threads):
+        print(line, flush=True)
     return 0
 
 

@@ -31,3 +31,10 @@ def test_bench_reports_every_layer_as_a_ratio_to_the_physics():
     assert all(r > 0 for r in rates.values())
     table = bench.run(worlds=(2,), seconds=0.1).splitlines()
     assert table[2].split()[0] == "2" and len(table[2].split()) == 11
+
+
+def test_bench_refuses_bad_world_counts(capsys):
+    from mjarl.cli import main
+
+    assert main(["bench", "--worlds", "0"]) == 2
+    assert "positive integers" in capsys.readouterr().err
