@@ -73,9 +73,21 @@ class SearchResult:
     case: Case | None
 
 
-def _evaluate(arena: Arena, start: EpisodeStart, profiles: np.ndarray, segment_steps: int):
-    """Simulate each profile in its own world; per world: score, min headway, collision step, impact speed,
-    the commands applied and the state hash at the collision."""
+@dataclasses.dataclass
+class _Outcomes:
+    """Per world of one iteration."""
+
+    score: np.ndarray
+    min_headway_s: np.ndarray
+    collision_step: np.ndarray  # 1-based; 0 where none
+    impact_speed_mps: np.ndarray
+    applied_mps2: np.ndarray  # (worlds, steps): the lead's commands after the task's limits
+    collision_state_sha256: list[str]
+    start_state: np.ndarray  # the common start, one world's MuJoCo state
+
+
+def _evaluate(arena: Arena, start: EpisodeStart, profiles: np.ndarray, segment_steps: int) -> _Outcomes:
+    """Simulate each profile in its own world, from the same start."""
     n = arena.num_worlds
     arena.reset()
     arena.obs = arena.worlds.reset(np.arange(n), start)
@@ -98,8 +110,9 @@ def _evaluate(arena: Arena, start: EpisodeStart, profiles: np.ndarray, segment_s
         running &= ~step.terminated
         if not running.any():
             break
-    score = np.where(hit_step > 0, -impact, min_th)
-    return score, min_th, hit_step, impact, applied, hashes, start_state
+    return _Outcomes(score=np.where(hit_step > 0, -impact, min_th), min_headway_s=min_th, collision_step=hit_step,
+                     impact_speed_mps=impact, applied_mps2=applied, collision_state_sha256=hashes,
+                     start_state=start_state)
 
 
 def search(config: SearchConfig, progress: bool = True) -> SearchResult:
@@ -124,16 +137,16 @@ def search(config: SearchConfig, progress: bool = True) -> SearchResult:
         profiles = np.clip(rng.normal(mean, std, size=(n, segments)), low, high)
         if best is not None:
             profiles[0] = best["profile"]  # keep the best so far (elitism): the curve never goes back up
-        score, min_th, hit_step, impact, applied, hashes, start_state = _evaluate(arena, start, profiles,
-                                                                                  segment_steps)
-        order = np.argsort(score)
+        out = _evaluate(arena, start, profiles, segment_steps)
+        order = np.argsort(out.score)
         elite = profiles[order[:n_elite]]
         mean, std = elite.mean(axis=0), np.maximum(elite.std(axis=0), config.min_std_mps2)
         r = order[0]
-        if best is None or score[r] <= best["score"]:
-            best = {"score": float(score[r]), "profile": profiles[r].copy(), "min_th": float(min_th[r]),
-                    "hit": int(hit_step[r]), "impact": float(impact[r]), "applied": applied[r].copy(),
-                    "hash": hashes[r], "start_state": start_state, "iteration": it}
+        if best is None or out.score[r] <= best["score"]:
+            best = {"score": float(out.score[r]), "profile": profiles[r].copy(), "min_th": float(out.min_headway_s[r]),
+                    "hit": int(out.collision_step[r]), "impact": float(out.impact_speed_mps[r]),
+                    "applied": out.applied_mps2[r].copy(), "hash": out.collision_state_sha256[r],
+                    "start_state": out.start_state, "iteration": it}
         history.append(best["score"])
         bar.set_postfix(best=f"{best['score']:.3f}", collision=best["hit"] > 0, refresh=False)
     case = None
