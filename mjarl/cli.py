@@ -179,6 +179,11 @@ def _cmd_search(args) -> int:
     if out:
         fields = {k: v for k, v in vars(args).items() if k not in ("func", "out", "quiet", "command")}
         (out / "search.json").write_text(json.dumps({"config": fields, "results": summary}, indent=1))
+        from mjarl.viz.plots import search_progress
+
+        title = f"worst-case search: {args.follower}, v_lead in [{args.lead_speed[0]:g}, {args.lead_speed[1]:g}] m/s"
+        plot = search_progress(summary, args.segment, out / "search.png", title=title)
+        print(f"summary in {out / 'search.json'}, plot in {plot}")
     return 0
 
 

@@ -2,7 +2,7 @@
 
 import pytest
 
-from mjarl.cases import replay
+from mjarl.cases import Case, replay
 from mjarl.cli import main
 from mjarl.search import SearchConfig, search
 
@@ -21,7 +21,7 @@ def test_a_collision_found_is_a_case_that_replays_bit_for_bit(tmp_path):
     result = search(SearchConfig(follower="followers_for_tests:coaster", **SMALL), progress=False)
     assert result.collided and result.case is not None
     path = result.case.save(tmp_path / "case.json")
-    again = replay(type(result.case).load(path))
+    again = replay(Case.load(path))
     assert again.collided and again.bit_exact and again.collision_step == result.case.collision_step
 
 
@@ -36,3 +36,12 @@ def test_search_cli_refuses_bad_input_in_one_line(capsys, tmp_path):
     assert main(["search", "--friction", "0.1", "--out", str(tmp_path / "s")]) == 2
     assert "friction must be in" in capsys.readouterr().err
     assert not (tmp_path / "s").exists()
+
+
+def test_search_cli_writes_summary_plot_and_case(tmp_path, capsys):
+    out = tmp_path / "s"
+    assert main(["search", "--follower", "followers_for_tests:coaster", "--friction", "0.4", "--population", "8",
+                 "--iterations", "2", "--horizon", "10", "--out", str(out), "--quiet"]) == 0
+    assert "COLLISION" in capsys.readouterr().out
+    assert (out / "search.json").is_file() and (out / "search.png").stat().st_size > 10_000
+    assert replay(Case.load(out / "case_mu0.4.json")).bit_exact

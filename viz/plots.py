@@ -130,3 +130,28 @@ def collisions_by_friction(cells, path: Path) -> Path:
     return path
 
 
+
+
+def search_progress(results: list[dict], segment_s: float, path: Path, title: str = "") -> Path:
+    """`mjarl search`: the best minimum headway per iteration, and the worst lead profile found (values
+    held `segment_s` each), one line per road friction. `results` are the entries of search.json."""
+    plt = _pyplot()
+    fig, (progress, profile) = plt.subplots(1, 2, figsize=(10, 3.6))
+    for r in results:
+        label = f"mu {r['friction']:g}" + (" (collision)" if r["collided"] else "")
+        scores = r["best_score_per_iteration"]
+        progress.plot(range(1, len(scores) + 1), scores, marker="o", markersize=3, label=label)
+        values = r["best_profile_mps2"]
+        profile.step(np.arange(len(values) + 1) * segment_s, [*values, values[-1]], where="post", label=label)
+    progress.set_xlabel("iteration")
+    progress.set_ylabel("best min t_h, s (collision: -impact speed)")
+    profile.set_xlabel("time, s")
+    profile.set_ylabel("lead acceleration asked, m/s^2")
+    for ax in (progress, profile):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
