@@ -7,10 +7,11 @@ cell, each in its own folder, resumable, run on local processes or on a Ray clus
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import os
 import re
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 from mjarl import runs
@@ -83,14 +84,51 @@ def run_cell(cell_fields: dict, folder: str) -> dict:
             "first_collision": hits[0] if hits else None}
 
 
+POLL_S = 5.0  # how often the progress bar re-reads the runs' episode counts
+
+
+def progress_of(folders) -> tuple[int, int]:
+    """(episodes finished, collisions) over the run folders so far, from their episodes.csv files."""
+    episodes = collisions = 0
+    for folder in folders:
+        path = Path(folder) / "episodes.csv"
+        if path.exists():
+            with open(path, newline="") as f:
+                rows = list(csv.DictReader(f))
+            episodes += len(rows)
+            collisions += sum(row["collision"] == "1" for row in rows)
+    return episodes, collisions
+
+
+class _Progress:
+    """One bar over every episode of the grid, with runs done and collisions so far."""
+
+    def __init__(self, folders, total_episodes: int, enabled: bool):
+        from tqdm import tqdm
+
+        self.folders, self.runs_done = folders, 0
+        self.bar = tqdm(total=total_episodes, desc="campaign", unit="episode", disable=not enabled)
+        self.enabled = enabled
+        self.refresh()
+
+    def refresh(self, runs_done: int = 0):
+        if not self.enabled:
+            return
+        self.runs_done += runs_done
+        episodes, collisions = progress_of(self.folders)
+        self.bar.update(episodes - self.bar.n)
+        self.bar.set_postfix(runs=f"{self.runs_done}/{len(self.folders)}", collisions=collisions)
+
+    def close(self):
+        self.bar.close()
+
+
 def run_campaign(config: CampaignConfig, out: Path, jobs: int | None = None, ray_address: str | None = None,
                  progress: bool = True) -> list[dict]:
     """Run every cell not yet finished; `ray_address` ("local" for a local Ray instance) runs them on Ray."""
-    from tqdm import tqdm
-
     out = runs.claim(out, dataclasses.asdict(config), name="campaign.json")
     cells = [(dataclasses.asdict(c), str(cell_dir(out, c))) for c in config.cells()]
-    bar = tqdm(total=len(cells), desc="campaign", unit="run", disable=not progress)
+    bar = _Progress([folder for _, folder in cells], config.episodes * len(cells), progress)
     results = []
     if ray_address is not None:
         try:
@@ -105,18 +143,19 @@ def run_campaign(config: CampaignConfig, out: Path, jobs: int | None = None, ray
             remote = ray.remote(num_cpus=1)(run_cell)
             pending = [remote.remote(fields, folder) for fields, folder in cells]
             while pending:
-                done, pending = ray.wait(pending, num_returns=1)
-                results.append(ray.get(done[0]))
-                bar.update(1)
+                done, pending = ray.wait(pending, num_returns=1, timeout=POLL_S)
+                results += ray.get(done)
+                bar.refresh(len(done))
         finally:
             if started_here:
                 ray.shutdown()
     else:
         jobs = jobs or os.cpu_count() or 1
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = [pool.submit(run_cell, fields, folder) for fields, folder in cells]
-            for future in as_completed(futures):
-                results.append(future.result())
-                bar.update(1)
+            pending = {pool.submit(run_cell, fields, folder) for fields, folder in cells}
+            while pending:
+                done, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+                results += [future.result() for future in done]
+                bar.refresh(len(done))
     bar.close()
     return sorted(results, key=lambda r: r["folder"])

@@ -78,3 +78,15 @@ def test_report_has_tables_and_figures(local_campaign):
 def test_report_of_a_folder_without_a_campaign_is_a_clear_error(tmp_path):
     with pytest.raises(ValueError, match="holds no campaign"):
         write_report(tmp_path)
+
+
+def test_progress_counts_every_runs_episodes_and_collisions(local_campaign, capsys):
+    from mjarl.campaign import progress_of
+
+    out, results = local_campaign
+    folders = [cell_dir(out, cell) for cell in TINY.cells()]
+    assert progress_of(folders) == (sum(r["episodes"] for r in results), sum(r["collisions"] for r in results))
+    assert progress_of([out / "nowhere"]) == (0, 0)
+    run_campaign(TINY, out, jobs=1, progress=True)  # everything is done: the bar starts and ends full
+    bar = capsys.readouterr().err
+    assert "16/16" in bar and f"collisions={sum(r['collisions'] for r in results)}" in bar
