@@ -9,13 +9,12 @@ braking run, as a ratio to 5 ms in the same run.
 import argparse
 import dataclasses
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from conftest import make_worlds  # noqa: E402
+from conftest import brake_from_30_mps, make_worlds  # noqa: E402
 
 from mjarl import suite  # noqa: E402
 from mjarl.vehicle import GRAVITY_MPS2  # noqa: E402
@@ -25,18 +24,9 @@ FRICTIONS = np.array([0.4, 0.55, 0.7, 0.85, 1.0])
 
 def full_braking(spec):
     """-6 m/s^2 from 30 m/s: % errors of mean decel (30 -> 1 m/s) and of distance, and steps per second."""
-    worlds = make_worlds(spec, FRICTIONS, 30.0)
-    follower = worlds.highway.follower
-    x0 = worlds.sim.qpos[:, follower.qpos_x].copy()
-    below = np.full(len(FRICTIONS), np.nan)
-    start = time.perf_counter()
-    for k in range(1, 400):
-        obs = worlds.step(np.zeros(len(FRICTIONS)), np.full(len(FRICTIONS), -6.0))
-        below[np.isnan(below) & (obs.follower_speed_mps < 1.0)] = k * spec.control_timestep_s
-    rate = 399 * len(FRICTIONS) / (time.perf_counter() - start)
+    mean_decel, distance, _, seconds, _ = brake_from_30_mps(spec, FRICTIONS)
     decel = np.minimum(6.0, FRICTIONS * GRAVITY_MPS2)
-    distance = worlds.sim.qpos[:, follower.qpos_x] - x0
-    return 100 * (29.0 / below / decel - 1), 100 * (distance / (900 / (2 * decel)) - 1), rate
+    return 100 * (mean_decel / decel - 1), 100 * (distance / (900 / (2 * decel)) - 1), 399 * len(FRICTIONS) / seconds
 
 
 def gripping_braking(spec):

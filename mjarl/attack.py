@@ -111,6 +111,7 @@ class AttackRun:
             self.adversary_mu = np.zeros((n, steps))
             self.adversary_sigma = np.zeros((n, steps))
             self.steps = np.zeros(n, dtype=np.int64)
+            self.every_world = np.arange(n)
             self.acc = {k: np.zeros(n) for k in ("min_headway_s", "min_gap_m", "max_closing", "return")}
         self.start_state[rows] = self.arena.worlds.batch.state[rows]
         self.steps[rows] = 0
@@ -123,10 +124,10 @@ class AttackRun:
         """After every control step: accumulate, and finish the counted episodes that ended."""
         acc, obs = self.acc, step.obs
         mu, sigma = self.agent.last_policy  # normalised units: convert to the lead's m/s^2
-        every, at = np.arange(self.config.worlds), self.steps
-        self.lead_actions[every, at] = step.lead_cmd_mps2
-        self.adversary_mu[every, at] = self.agent.to_accel(mu.astype(np.float64))
-        self.adversary_sigma[every, at] = sigma * (self.agent.action_high - self.agent.action_low) / 2
+        at = (self.every_world, self.steps)
+        self.lead_actions[at] = step.lead_cmd_mps2
+        self.adversary_mu[at] = self.agent.to_accel(mu.astype(np.float64))
+        self.adversary_sigma[at] = sigma * (self.agent.action_high - self.agent.action_low) / 2
         self.steps += 1
         acc["min_headway_s"] = np.minimum(acc["min_headway_s"], obs.headway_s)
         acc["min_gap_m"] = np.minimum(acc["min_gap_m"], obs.gap_m)

@@ -94,10 +94,11 @@ class _Layers:
         self.run.agent.collect_and_update(on_step=self.run._on_step, on_reset=self.run._on_reset)  # allocations
         worlds = self.run.arena.worlds
         worlds.batch = _RecordingBatch(worlds, self.recording)
-        self.arena = Arena(_spec(), n, seed=0, nthread=nthread)  # where (b) to (d) re-simulate
+        spec = self.run.spec
+        self.arena = Arena(spec, n, seed=0, nthread=nthread)  # where (b) to (d) re-simulate
         self.networks = A2C(self.arena, seed=0)
         self.lstm_state = self.networks.actor.initial_state(n)
-        spec = _spec()
+        self.substeps = spec.substeps
         self.model = copy.copy(load_highway().model)
         self.model.opt.timestep = spec.physics_timestep_s
         self.data = mujoco.MjData(self.model)
@@ -110,7 +111,7 @@ class _Layers:
     def b(self, k):
         worlds = self.arena.worlds
         self.recording.restore(worlds, k)
-        worlds.batch.step(nstep=worlds.spec.substeps)
+        worlds.batch.step(nstep=self.substeps)
 
     def c(self, k):
         worlds, rec = self.arena.worlds, self.recording
@@ -132,7 +133,7 @@ class _Layers:
             mujoco.mj_setState(model, data, rec.state[k][world], mujoco.mjtState.mjSTATE_INTEGRATION)
             model.dof_frictionloss[:] = rec.frictionloss[k][world]
             model.pair_friction[:] = rec.pair_friction[k][world]
-            mujoco.mj_step(model, data, _spec().substeps)
+            mujoco.mj_step(model, data, self.substeps)
 
     def round(self):
         """One rollout of (e), then its physics steps through (b), (c), (d) and (a)."""

@@ -26,15 +26,23 @@ class SearchConfig:
     """One worst-case search."""
 
     follower: str = "il"
+    """Follower under test (see mjarl.followers.load)."""
     lead_speed_mps: tuple[float, float] = (17.0, 30.0)
+    """The lead's speed range, m/s, enforced as for the adversary."""
     friction: float = 0.4
+    """Road friction, within the task's friction grid."""
     start_speed_mps: float = 23.5
+    """Both cars' speed at the start."""
     start_headway_s: float = 2.0
+    """The start gap, as a headway at the start speed."""
     horizon_s: float = 40.0
+    """Seconds simulated per profile."""
     segment_s: float = 2.0
     """Each profile value holds this long (a multiple of the control step)."""
     population: int = 64
+    """Profiles per iteration, one world each."""
     elite: float = 0.125
+    """Share of the population the next sampling distribution is fitted to."""
     iterations: int = 15
     min_std_mps2: float = 0.3
     """Floor of the sampling spread, so that the search keeps exploring."""
@@ -48,16 +56,17 @@ class SearchConfig:
             raise ValueError(f"segment_s must be a positive multiple of {spec.control_timestep_s} s")
         if not (0 < self.horizon_s and self.horizon_s >= self.segment_s):
             raise ValueError("horizon_s must be at least one segment")
-        if not (0.4 <= self.friction <= 1.0):
-            raise ValueError(f"friction must be in the task's range [0.4, 1.0], got {self.friction}")
+        mu_lo, mu_hi = min(spec.friction_values), max(spec.friction_values)
+        if not (mu_lo <= self.friction <= mu_hi):
+            raise ValueError(f"friction must be in the task's range [{mu_lo:g}, {mu_hi:g}], got {self.friction}")
         lo, hi = spec.lead_speed_mps
         if not lo <= self.start_speed_mps <= hi:
             raise ValueError(f"start_speed_mps must be in the lead's speed range [{lo}, {hi}]")
         for name in ("population", "iterations"):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) > 1):
                 raise ValueError(f"{name} must be an integer > 1")
-        if not 0 < self.elite * self.population and self.elite < 1:
-            raise ValueError("elite must be a fraction in (0, 1) that keeps at least one profile")
+        if not 0 < self.elite < 1:
+            raise ValueError(f"elite must be a fraction in (0, 1), got {self.elite}")
 
     def spec(self):
         return suite.get_spec("highway", "attack_17_30", follower=self.follower,
@@ -130,31 +139,32 @@ def search(config: SearchConfig, progress: bool = True) -> SearchResult:
                          gap_m=np.full(n, config.start_headway_s * config.start_speed_mps))
     mean, std = np.full(segments, (low + high) / 2), np.full(segments, (high - low) / 2)
     n_elite = max(1, int(round(config.elite * n)))
-    best = None
+    best = None  # (iteration, world, outcomes, profile) of the lowest score so far
     history = []
     bar = tqdm(range(config.iterations), desc=f"search {config.follower} mu {config.friction}", disable=not progress)
     for it in bar:
         profiles = np.clip(rng.normal(mean, std, size=(n, segments)), low, high)
         if best is not None:
-            profiles[0] = best["profile"]  # keep the best so far (elitism): the curve never goes back up
+            profiles[0] = best[3]  # keep the best so far (elitism): the curve never goes back up
         out = _evaluate(arena, start, profiles, segment_steps)
         order = np.argsort(out.score)
         elite = profiles[order[:n_elite]]
         mean, std = elite.mean(axis=0), np.maximum(elite.std(axis=0), config.min_std_mps2)
         r = order[0]
-        if best is None or out.score[r] <= best["score"]:
-            best = {"score": float(out.score[r]), "profile": profiles[r].copy(), "min_th": float(out.min_headway_s[r]),
-                    "hit": int(out.collision_step[r]), "impact": float(out.impact_speed_mps[r]),
-                    "applied": out.applied_mps2[r].copy(), "hash": out.collision_state_sha256[r],
-                    "start_state": out.start_state, "iteration": it}
-        history.append(best["score"])
-        bar.set_postfix(best=f"{best['score']:.3f}", collision=best["hit"] > 0, refresh=False)
+        if best is None or out.score[r] <= best[2].score[best[1]]:
+            best = (it, r, out, profiles[r].copy())
+        it_best, r, out, profile = best
+        history.append(float(out.score[r]))
+        bar.set_postfix(best=f"{history[-1]:.3f}", collision=bool(out.collision_step[r]), refresh=False)
+    it_best, r, out, profile = best
+    hit = int(out.collision_step[r])
     case = None
-    if best["hit"]:
+    if hit:
         name, sha = follower_identity(arena.driver)
         case = Case(spec=spec, follower=name, follower_sha256=sha, friction=config.friction,
-                    start_state=best["start_state"], lead_accel_mps2=best["applied"][: best["hit"]],
-                    collision_step=best["hit"], collision_state_sha256=best["hash"], impact_speed_mps=best["impact"],
-                    seed=config.seed, episode=best["iteration"], versions=versions())
-    return SearchResult(best_score_per_iteration=history, best_profile_mps2=best["profile"],
-                        best_min_headway_s=best["min_th"], collided=bool(best["hit"]), case=case)
+                    start_state=out.start_state, lead_accel_mps2=out.applied_mps2[r, :hit].copy(),
+                    collision_step=hit, collision_state_sha256=out.collision_state_sha256[r],
+                    impact_speed_mps=float(out.impact_speed_mps[r]), seed=config.seed, episode=it_best,
+                    versions=versions())
+    return SearchResult(best_score_per_iteration=history, best_profile_mps2=profile,
+                        best_min_headway_s=float(out.min_headway_s[r]), collided=bool(hit), case=case)

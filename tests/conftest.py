@@ -28,3 +28,24 @@ def make_worlds(spec, friction, speed_mps, gap_m=500.0):
     worlds.reset(np.arange(n), EpisodeStart(friction=friction, speed_mps=np.broadcast_to(speed_mps, n).copy(),
                                             gap_m=np.broadcast_to(gap_m, n).astype(float).copy()))
     return worlds
+
+
+def brake_from_30_mps(spec, friction, request_mps2=-6.0, steps=400):
+    """The follower brakes with `request_mps2` from 30 m/s, one world per friction value. Returns the mean
+    deceleration from 30 to 1 m/s (below 1 m/s the brake constraint holds the car softly), the distance
+    travelled, the final speeds, the wall time of the steps and the worlds."""
+    import time
+
+    friction = np.asarray(friction, dtype=float)
+    worlds = make_worlds(spec, friction, 30.0)
+    follower = worlds.highway.follower
+    x0 = worlds.sim.qpos[:, follower.qpos_x].copy()
+    t_below_1mps = np.full(len(friction), np.nan)
+    start = time.perf_counter()
+    for k in range(1, steps):
+        obs = worlds.step(np.zeros(len(friction)), np.full(len(friction), request_mps2))
+        newly = np.isnan(t_below_1mps) & (obs.follower_speed_mps < 1.0)
+        t_below_1mps[newly] = k * spec.control_timestep_s
+    seconds = time.perf_counter() - start
+    distance = worlds.sim.qpos[:, follower.qpos_x] - x0
+    return (30.0 - 1.0) / t_below_1mps, distance, obs.follower_speed_mps, seconds, worlds

@@ -4,7 +4,7 @@ acceleration against the command, long-run stability, and contacts against geome
 import mujoco
 import numpy as np
 import pytest
-from conftest import make_worlds
+from conftest import brake_from_30_mps, make_worlds
 
 from mjarl.vehicle import GRAVITY_MPS2, UD_SPEED_START
 
@@ -14,20 +14,11 @@ FRICTIONS = [0.4, 0.55, 0.7, 0.85, 1.0]
 def test_full_braking_from_30_mps_matches_friction_limit(open_spec):
     """-6 m/s^2 requested from 30 m/s: decel = min(6, mu g), distance = v^2 / (2 decel), within 5 %.
     One batch, five worlds: each world brakes by its own road friction."""
-    worlds = make_worlds(open_spec, FRICTIONS, 30.0)
-    follower = worlds.highway.follower
-    assert np.allclose(worlds.sim.pair_friction[:, follower.tyre_pairs, 0], np.array(FRICTIONS)[:, None])
-    x0 = worlds.sim.qpos[:, follower.qpos_x].copy()
-    dt = open_spec.control_timestep_s
-    t_below_1mps = np.full(len(FRICTIONS), np.nan)
-    for k in range(1, 400):
-        obs = worlds.step(np.zeros(len(FRICTIONS)), np.full(len(FRICTIONS), -6.0))
-        newly = np.isnan(t_below_1mps) & (obs.follower_speed_mps < 1.0)
-        t_below_1mps[newly] = k * dt
-    assert np.all(np.abs(obs.follower_speed_mps) < 1e-3), "every car is at a standstill, held by its brakes"
+    mean_decel, distance, final_speed, _, worlds = brake_from_30_mps(open_spec, FRICTIONS)
+    tyres = worlds.sim.pair_friction[:, worlds.highway.follower.tyre_pairs, 0]
+    assert np.allclose(tyres, np.array(FRICTIONS)[:, None]), "each world's tyres carry its own road friction"
+    assert np.all(np.abs(final_speed) < 1e-3), "every car is at a standstill, held by its brakes"
     expected_decel = np.minimum(6.0, np.array(FRICTIONS) * GRAVITY_MPS2)
-    mean_decel = (30.0 - 1.0) / t_below_1mps  # the last 1 m/s is the brake constraint's soft hold
-    distance = worlds.sim.qpos[:, follower.qpos_x] - x0
     expected_distance = 30.0**2 / (2 * expected_decel)
     print("decel", mean_decel, "expected", expected_decel)
     print("distance", distance, "expected", expected_distance)

@@ -26,7 +26,7 @@ def test_a_collision_found_is_a_case_that_replays_bit_for_bit(tmp_path):
 
 
 @pytest.mark.parametrize("bad", [{"friction": 0.2}, {"segment_s": 0.05}, {"population": 1},
-                                 {"start_speed_mps": 40.0}, {"follower": "nobody"}])
+                                 {"start_speed_mps": 40.0}, {"follower": "nobody"}, {"elite": 1.5}])
 def test_bad_search_settings_are_refused(bad):
     with pytest.raises(ValueError):
         SearchConfig(**{**SMALL, **bad})
