@@ -13,7 +13,7 @@ import numpy as np
 
 from mjarl.agents import controllers, followers, leads
 from mjarl.errors import ConfigError
-from mjarl.sim.core import EpisodeStart, Observation, WorldBatch, check_accel, reward
+from mjarl.sim.core import EpisodeStart, Observation, PhysicsPack, WorldBatch, check_accel, reward
 from mjarl.sim.spec import TaskSpec
 from mjarl.sim.vehicle import UD_ACCEL_CMD, ControllerConfig
 
@@ -69,9 +69,10 @@ class Arena:
     """
 
     def __init__(self, spec: TaskSpec, num_worlds: int = 1, *, seed: int | None = None, nthread: int = 1,
-                 controller: ControllerConfig = ControllerConfig()) -> None:
+                 controller: ControllerConfig = ControllerConfig(), worlds: WorldBatch | None = None) -> None:
+        """`worlds`: run on these worlds (a member of a `PhysicsPack`, see `ArenaPack`) instead of new ones."""
         self.spec = spec
-        self.worlds = WorldBatch(spec, num_worlds, nthread=nthread, controller=controller)
+        self.worlds = worlds or WorldBatch(spec, num_worlds, nthread=nthread, controller=controller)
         self.num_worlds = self.worlds.num_worlds
         self.driver = other_driver(spec)
         self.episode_step = np.zeros(self.num_worlds, dtype=np.int64)
@@ -225,10 +226,23 @@ class Arena:
 
     def step(self, agent_accel_mps2) -> Step:
         """Advance every world one control step; the agent's car gets `agent_accel_mps2`, shape (N,)."""
+        if self.worlds.packed:
+            self.worlds.batch.step()  # raises before anything is applied: a pack steps its arenas
+        self.begin_step(agent_accel_mps2)
+        self.worlds.batch.step(nstep=self.spec.substeps)
+        return self.end_step(self.worlds.observe())
+
+    def begin_step(self, agent_accel_mps2) -> None:
+        """The commands half of `step`: validate the agent's command, run the built-in driver, apply both.
+        An `ArenaPack` then steps the physics of all its arenas and calls `end_step` on each."""
         agent_accel_mps2 = check_accel(agent_accel_mps2, self.num_worlds, f"{self.spec.agent} acceleration")
         other = self.driver.act(self.obs)  # after validation: a refused action must not advance it
         lead, follower = (agent_accel_mps2, other) if self.spec.agent == "lead" else (other, agent_accel_mps2)
-        self.obs = self.worlds.step(lead, follower)
+        self.worlds.apply(lead, follower)
+
+    def end_step(self, obs: Observation) -> Step:
+        """The outcome half of `step`, from the observation after the physics."""
+        self.obs = obs
         self.episode_step += 1
         terminated = self.obs.collision.copy()
         if isinstance(self.driver, followers.GuardedFollower):
@@ -238,3 +252,33 @@ class Arena:
         return Step(obs=self.obs, reward=reward(self.spec, self.obs), terminated=terminated,
                     truncated=truncated, lead_cmd_mps2=ud[:, UD_ACCEL_CMD["lead"]].copy(),
                     follower_cmd_mps2=ud[:, UD_ACCEL_CMD["follower"]].copy())
+
+
+class ArenaPack:
+    """Several arenas (one per run: its own task, follower, seed and world count) on one `PhysicsPack`,
+    stepped together: `step([action, ...])` is `[arena.step(action), ...]` with one physics call."""
+
+    def __init__(self, specs: list[TaskSpec], worlds_each: list[int], seeds: list[int | None], *,
+                 nthread: int = 1, controller: ControllerConfig = ControllerConfig()) -> None:
+        if len(seeds) != len(specs):
+            raise ConfigError(f"got {len(seeds)} seeds for {len(specs)} arenas")
+        self.physics = PhysicsPack(specs, worlds_each, nthread=nthread, controller=controller)
+        self.arenas = [Arena(spec, n, seed=seed, worlds=worlds)
+                       for spec, n, seed, worlds in zip(specs, worlds_each, seeds, self.physics.members, strict=True)]
+
+    def __len__(self) -> int:
+        return len(self.arenas)
+
+    @property
+    def active(self) -> np.ndarray:
+        """Which arenas step (see `PhysicsPack.active`); the others stand still."""
+        return self.physics.active
+
+    def step(self, actions: list) -> list[Step | None]:
+        """One control step of every active arena, each with its agent's command (None for inactive ones)."""
+        for arena, action, on in zip(self.arenas, actions, self.active, strict=True):
+            if on:
+                arena.begin_step(action)
+        observations = self.physics.step()
+        return [arena.end_step(obs) if on else None
+                for arena, obs, on in zip(self.arenas, observations, self.active, strict=True)]

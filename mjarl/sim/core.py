@@ -240,6 +240,65 @@ def check_world_count(value: object, name: str = "num_worlds") -> int:
     return int(value)
 
 
+class PackError(MjarlError):
+    """Packed worlds used as if they were alone (stepped by themselves)."""
+
+
+class BatchRows:
+    """Rows [start, stop) of a `mujoco.batch.Batch` shared by a `PhysicsPack`, with the part of the Batch
+    interface a `WorldBatch` uses: live views of the rows' state, fields and warnings, and reset and
+    forward of row ids counted from `start`. Its physics steps with the pack (`PhysicsPack.step`), never
+    alone. Each world of a Batch steps from its own state and model fields only, so a world's physics is
+    the same bit for bit in a Batch of 16 or of 256 (tests/test_packing.py)."""
+
+    def __init__(self, parent: mujoco.batch.Batch, start: int, stop: int) -> None:
+        self.parent, self.start, self.stop = parent, int(start), int(stop)
+        self.rows = slice(self.start, self.stop)
+        self.state = parent.state[self.rows]
+        self.warning = parent.warning[self.rows]
+
+    @property
+    def nsim(self) -> int:
+        return self.stop - self.start
+
+    @property
+    def nstate(self) -> int:
+        return self.parent.nstate
+
+    @property
+    def nthread(self) -> int:
+        return self.parent.nthread
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        return self.parent.model
+
+    def _ids(self, ids: ArrayLike | None) -> np.ndarray:
+        local = np.arange(self.nsim) if ids is None else np.asarray(ids, dtype=np.int64).reshape(-1)
+        return local + self.start
+
+    def bind(self, name: str) -> np.ndarray:
+        return self.parent.bind(name)[self.rows]
+
+    def expand(self, name: str) -> np.ndarray:
+        return self.parent.expand(name)[self.rows]
+
+    def reset(self, ids: ArrayLike | None = None, stage: int = mujoco.mjtStage.mjSTAGE_ACC) -> None:
+        self.parent.reset(ids=self._ids(ids), stage=stage)
+
+    def forward(self, ids: ArrayLike | None = None) -> None:
+        self.parent.forward(ids=self._ids(ids))
+
+    def step(self, ids: ArrayLike | None = None, nstep: int = 1) -> None:
+        raise PackError("the worlds of a physics pack step together: call PhysicsPack.step")
+
+    def get_data(self, sim: int, data: mujoco.MjData | None = None) -> mujoco.MjData:
+        return self.parent.get_data(self.start + int(sim), data)
+
+    def get_model(self, sim: int, model: mujoco.MjModel | None = None) -> mujoco.MjModel:
+        return self.parent.get_model(self.start + int(sim), model)
+
+
 class WorldBatch:
     """N highway worlds in one `mujoco.batch.Batch`, each with its own friction, state and brakes.
 
@@ -254,20 +313,21 @@ class WorldBatch:
         nthread: int = 1,
         controller: ControllerConfig = ControllerConfig(),
         highway: HighwayModel | None = None,
+        rows: BatchRows | None = None,
     ) -> None:
+        """`rows`: run on these rows of a `PhysicsPack`'s Batch instead of a Batch of its own (then
+        `num_worlds` must match and physics steps with the pack)."""
         check_world_count(num_worlds)
         self.spec = spec
         self.controller = controller
         self.highway = highway or load_highway()
-        model = copy.copy(self.highway.model)
-        model.opt.timestep = spec.physics_timestep_s
         self.num_worlds = int(num_worlds)
-        try:
-            self.batch = mujoco.batch.Batch(model, self.num_worlds, nthread=nthread)
-        except (MemoryError, RuntimeError) as exc:  # std::bad_alloc arrives as MemoryError
-            raise ConfigError(
-                f"cannot allocate {self.num_worlds} worlds ({type(exc).__name__}: {exc}); use fewer worlds"
-            ) from None
+        if rows is not None:
+            if rows.nsim != self.num_worlds:
+                raise ConfigError(f"{rows.nsim} pack rows given for {self.num_worlds} worlds")
+            self.batch: mujoco.batch.Batch | BatchRows = rows
+        else:
+            self.batch = new_batch(self.highway, spec, self.num_worlds, nthread)
         self.before_physics: Callable[[WorldBatch], None] | None = None
         """Called with the worlds just before every physics step of `step` (benchmarks record with it)."""
         self.sim = SimArrays(
@@ -290,15 +350,26 @@ class WorldBatch:
         self.batch.forward(ids=rows)
         return self.observe()
 
+    @property
+    def packed(self) -> bool:
+        """Whether these worlds are rows of a `PhysicsPack` (which steps them)."""
+        return isinstance(self.batch, BatchRows)
+
     def step(self, lead_accel_mps2: ArrayLike, follower_accel_mps2: ArrayLike) -> Observation:
         """One control step in every world: validate, limit and apply both commands, then substep."""
+        if self.packed:
+            self.batch.step()  # raises: nothing is applied
+        self.apply(lead_accel_mps2, follower_accel_mps2)
+        self.batch.step(nstep=self.spec.substeps)
+        return self.observe()
+
+    def apply(self, lead_accel_mps2: ArrayLike, follower_accel_mps2: ArrayLike) -> None:
+        """The first half of `step`: validate, limit and apply both commands (a pack then steps)."""
         lead = check_accel(lead_accel_mps2, self.num_worlds, "lead acceleration")
         follower = check_accel(follower_accel_mps2, self.num_worlds, "follower acceleration")
         apply_actions(self.highway, self.spec, self.controller, self.sim, lead, follower)
         if self.before_physics is not None:
             self.before_physics(self)
-        self.batch.step(nstep=self.spec.substeps)
-        return self.observe()
 
     def observe(self) -> Observation:
         """Observation of every world at its current state."""
@@ -307,3 +378,52 @@ class WorldBatch:
     def warning_counts(self) -> np.ndarray:
         """MuJoCo warnings (instability, contact buffer, ...) raised in each world since its reset, (N,)."""
         return self.batch.warning[:, :, 1].sum(axis=1)
+
+
+def new_batch(highway: HighwayModel, spec: TaskSpec, num_worlds: int, nthread: int = 1) -> mujoco.batch.Batch:
+    """A Batch of `num_worlds` highway worlds at the task's physics timestep."""
+    model = copy.copy(highway.model)
+    model.opt.timestep = spec.physics_timestep_s
+    try:
+        return mujoco.batch.Batch(model, num_worlds, nthread=nthread)
+    except (MemoryError, RuntimeError) as exc:  # std::bad_alloc arrives as MemoryError
+        raise ConfigError(f"cannot allocate {num_worlds} worlds ({type(exc).__name__}: {exc}); use fewer worlds") from None
+
+
+class PhysicsPack:
+    """Several `WorldBatch`es (one per run, each with its own task and controller) on the rows of one
+    `mujoco.batch.Batch`, stepped by one call: the per-call cost is paid once for all of them, and
+    MuJoCo's threads see every world at once.
+
+    The tasks must share the physics (timestep and control step); everything else (speed ranges,
+    followers, episode lengths) may differ, since it acts through the commands each run applies."""
+
+    def __init__(self, specs: list[TaskSpec], worlds_each: list[int], *, nthread: int = 1,
+                 controller: ControllerConfig = ControllerConfig(), highway: HighwayModel | None = None) -> None:
+        if not specs or len(specs) != len(worlds_each):
+            raise ConfigError(f"a physics pack needs one world count per task, got {len(specs)} tasks and "
+                              f"{len(worlds_each)} counts")
+        physics = {(s.physics_timestep_s, s.control_timestep_s) for s in specs}
+        if len(physics) > 1:
+            raise ConfigError(f"the runs of a pack must share the physics and control timesteps, got {sorted(physics)}")
+        counts = [check_world_count(n, "worlds") for n in worlds_each]
+        total = check_world_count(sum(counts), "worlds of the pack")
+        self.highway = highway or load_highway()
+        self.spec = specs[0]
+        self.batch = new_batch(self.highway, self.spec, total, nthread)
+        bounds = np.concatenate([[0], np.cumsum(counts)])
+        self.members = [
+            WorldBatch(spec, n, controller=controller, highway=self.highway,
+                       rows=BatchRows(self.batch, bounds[i], bounds[i + 1]))
+            for i, (spec, n) in enumerate(zip(specs, counts, strict=True))
+        ]
+        self.active = np.ones(len(self.members), dtype=bool)
+        """Members whose worlds step; one that has finished its run can be left standing."""
+
+    def step(self) -> list[Observation]:
+        """One control step of every active member, whose commands `WorldBatch.apply` has set; returns
+        each active member's observation (None for the others)."""
+        ids = np.concatenate([np.arange(m.batch.start, m.batch.stop)
+                              for m, on in zip(self.members, self.active, strict=True) if on])
+        self.batch.step(ids=None if len(ids) == self.batch.nsim else ids, nstep=self.spec.substeps)
+        return [m.observe() if on else None for m, on in zip(self.members, self.active, strict=True)]
