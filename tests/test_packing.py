@@ -3,6 +3,7 @@ run alone, bit for bit, for the same lead commands; packed learners must reprodu
 
 import numpy as np
 import pytest
+import torch
 
 from mjarl import suite
 from mjarl.episodes.arena import Arena, ArenaPack
@@ -68,3 +69,76 @@ def test_inactive_members_stand_still():
     assert steps[1] is None
     np.testing.assert_array_equal(pack.arenas[1].worlds.batch.state, before)
     assert not np.array_equal(pack.arenas[0].worlds.batch.state[:, 0], before[:, 0]), "time advanced"
+
+
+# --- attack runs in a pack -------------------------------------------------------------------------------
+from mjarl.testing.attack import AttackConfig, AttackRun  # noqa: E402
+from mjarl.testing.packing import AttackPack, plan  # noqa: E402
+
+RUNS = [("il", (17.0, 30.0), 0), ("rl", (12.0, 35.0), 1), ("il", (12.0, 30.0), 2)]
+
+
+def _configs(adversary, episodes=6):
+    return [AttackConfig(follower=f, lead_speed_mps=v, seed=s, episodes=episodes, worlds=3, episode_s=6.0,
+                         checkpoint_every=2, adversary=adversary) for f, v, s in RUNS]
+
+
+def _rows(folder):
+    return (folder / "episodes.csv").read_text()
+
+
+@pytest.mark.parametrize("adversary", ["strong", "random"])
+def test_packed_stepped_runs_write_what_they_write_alone(tmp_path, adversary):
+    configs = _configs(adversary)
+    AttackPack([(c, tmp_path / f"packed_{i}") for i, c in enumerate(configs)]).run(progress=False)
+    for i, c in enumerate(configs):
+        AttackRun(c, tmp_path / f"alone_{i}").run(progress=False)
+        assert _rows(tmp_path / f"packed_{i}") == _rows(tmp_path / f"alone_{i}")
+
+
+def test_packed_paper_runs_reproduce_and_resume_exactly(tmp_path):
+    """Same pack twice: identical rows. A pack stopped after 3 collects and resumed: the same rows as the
+    pack that ran through. A packed run's checkpoint resumes as a run alone."""
+    configs = _configs("paper", episodes=9)
+    for name in ("a", "b"):
+        AttackPack([(c, tmp_path / f"{name}_{i}") for i, c in enumerate(configs)]).run(progress=False)
+    stopped = [(c, tmp_path / f"c_{i}") for i, c in enumerate(configs)]
+    assert AttackPack(stopped).run(progress=False, stop_after=3) is False
+    assert AttackPack(stopped).run(progress=False) is True
+    for i in range(len(configs)):
+        assert _rows(tmp_path / f"a_{i}").count("\n") == 10  # header and 9 episodes
+        assert _rows(tmp_path / f"a_{i}") == _rows(tmp_path / f"b_{i}") == _rows(tmp_path / f"c_{i}")
+    alone = [(c, tmp_path / f"d_{i}") for i, c in enumerate(configs)]
+    AttackPack(alone).run(progress=False, stop_after=3)
+    run = AttackRun(configs[1], tmp_path / "d_1")  # the packed checkpoint, resumed alone
+    assert run.updates == 3 and run.run(progress=False)
+    assert _rows(tmp_path / "d_1").count("\n") == 10
+
+
+def test_packed_paper_learners_match_learners_alone_to_rounding(tmp_path):
+    """The stacked networks against each learner alone after the same collects (different worlds'
+    commands differ only by rounding, so the weights stay within float32 rounding of each other)."""
+    configs = _configs("paper", episodes=10**6)
+    pack = AttackPack([(c, tmp_path / f"p_{i}") for i, c in enumerate(configs)])
+    alone = [AttackRun(c, tmp_path / f"a_{i}") for i, c in enumerate(configs)]
+    for _ in range(4):
+        pack.collect()
+        for run in alone:
+            run.collect()
+    for i, run in enumerate(alone):
+        packed = pack.adversaries[i].packed.write_back(i)
+        for (name, a), (_, b) in zip(packed.actor.named_parameters(), run.adversary.learner.actor.named_parameters(),
+                                     strict=True):
+            assert torch.allclose(a, b, rtol=0, atol=1e-5), name
+
+
+def test_plan_groups_by_kind_and_fills_the_workers():
+    paper = [AttackConfig(adversary="paper", seed=s) for s in range(24)]
+    strong = [AttackConfig(adversary="strong", seed=s) for s in range(24)]
+    packs = plan(paper + strong, jobs=2)
+    assert sorted(len(p) for p in packs) == [12, 12, 12, 12]
+    assert all(len({(paper + strong)[i].adversary for i in p}) == 1 for p in packs)
+    assert [len(p) for p in plan(paper[:3], jobs=2)] == [2, 1]
+    assert [len(p) for p in plan(paper[:20], jobs=1)] == [10, 10]
+    with pytest.raises(ConfigError, match="pack size"):
+        plan(paper, jobs=1, max_pack=0)

@@ -31,9 +31,10 @@ import torch
 
 from mjarl.agents import strategies
 from mjarl.agents.strategies import BRAKE, COAST, Limits, Manoeuvre, RandomTelegraph
-from mjarl.episodes.arena import Arena, Step
+from mjarl.episodes.arena import Arena, ArenaPack, Step
 from mjarl.errors import MjarlError
 from mjarl.learn.a2c import A2C, A2CConfig
+from mjarl.learn.packed_a2c import PackedA2C
 
 OnStep = Callable[[Step, np.ndarray, "dict | None"], None]
 OnReset = Callable[[np.ndarray], None]
@@ -114,20 +115,24 @@ class SteppedAdversary:
     def collect(self, on_step: OnStep | None = None, on_reset: OnReset | None = None) -> dict:
         """`CHUNK_STEPS` control steps in every world; see the module docstring."""
         for _ in range(CHUNK_STEPS):
-            step = self.arena.step(self.act(self._view))
-            ended = step.terminated | step.truncated
-            view = step.obs.agent_vector()
-            self.observe(step, ended, view)
-            if on_step is not None:
-                on_step(step, ended, None)
-            if ended.any():
-                rows = self.arena.reset_ended(ended)
-                view = self.arena.obs.agent_vector()
-                self.episodes_started(rows)
-                if on_reset is not None:
-                    on_reset(rows)
-            self._view = view
+            self.after_step(self.arena.step(self.act(self._view)), on_step, on_reset)
         return {}
+
+    def after_step(self, step: Step, on_step: OnStep | None, on_reset: OnReset | None) -> None:
+        """Learn from a control step, report it, restart the ended worlds (`collect`'s loop body, which
+        `collect_packed` runs for each adversary of a pack)."""
+        ended = step.terminated | step.truncated
+        view = step.obs.agent_vector()
+        self.observe(step, ended, view)
+        if on_step is not None:
+            on_step(step, ended, None)
+        if ended.any():
+            rows = self.arena.reset_ended(ended)
+            view = self.arena.obs.agent_vector()
+            self.episodes_started(rows)
+            if on_reset is not None:
+                on_reset(rows)
+        self._view = view
 
     def state_dict(self) -> dict:
         return _pack({"rng": self.rng, "view": self._view, **self._extra_state()})
@@ -573,6 +578,49 @@ class PaperAdversary:
         agent.load_state_dict(state["agent"])
         agent.state = tuple(state["lstm"])
         agent.obs, agent.starts = state["agent_obs"], state["agent_starts"]
+
+
+class PackedPaperMember(PaperAdversary):
+    """Learner `index` of a `PackedA2C`, seen as the `paper` adversary of its own run: its state_dict is
+    the one a `paper` run alone writes, and it loads one (call `packed.restack()` after loading)."""
+
+    def __init__(self, packed: PackedA2C, index: int) -> None:
+        self.packed, self.index = packed, index
+        self.learner = packed.learners[index]
+
+    def collect(self, on_step: OnStep | None = None, on_reset: OnReset | None = None) -> dict:
+        raise AdversaryError("a packed learner collects with its pack (mjarl.testing.packing)")
+
+    def state_dict(self) -> dict:
+        self.packed.write_back(self.index)
+        return super().state_dict()
+
+
+def collect_packed(adversaries: list, pack: ArenaPack, on_steps: list, on_resets: list) -> None:
+    """One collect of every active arena of `pack`, in lockstep: `[a.collect(s, r) for ...]` with one
+    physics call per control step. A pack of `paper` learners is one `PackedPaperMember` per arena (their
+    stacked networks act together); any other mix holds stepped adversaries, one per arena."""
+    if all(isinstance(a, PackedPaperMember) for a in adversaries):
+        adversaries[0].packed.collect_and_update(on_steps, on_resets)
+        return
+    if not all(isinstance(a, SteppedAdversary) for a in adversaries):
+        raise AdversaryError("a pack holds either packed paper learners or stepped adversaries, not both")
+    for _ in range(CHUNK_STEPS):
+        active = pack.active.copy()
+        steps = pack.step([a.act(a._view) if on else None for a, on in zip(adversaries, active, strict=True)])
+        for adversary, step, on_step, on_reset in zip(adversaries, steps, on_steps, on_resets, strict=True):
+            if step is not None:
+                adversary.after_step(step, on_step, on_reset)
+
+
+def make_packed(name: str, pack: ArenaPack, seeds: list[int], a2c_config: A2CConfig | None = None) -> list:
+    """One fresh adversary of method `name` per arena of `pack` (each as `make` builds it for that arena
+    alone; `paper` learners share stacked networks)."""
+    check_name(name)
+    if name == "paper":
+        packed = PackedA2C(pack, a2c_config or A2CConfig(), seeds)
+        return [PackedPaperMember(packed, i) for i in range(len(pack))]
+    return [ADVERSARIES[name](arena, seed) for arena, seed in zip(pack.arenas, seeds, strict=True)]
 
 
 ADVERSARIES = {

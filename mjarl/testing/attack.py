@@ -174,17 +174,22 @@ class AttackRun:
         a2c: A2CConfig | None = None,
         rerun_every: int | None = None,
         nthread: int = 1,
+        packed: tuple[Arena, adversaries.Adversary] | None = None,
     ) -> None:
         """`rerun_every`: write a Rerun recording (out/rerun/episode_N.rrd) of every collision episode, and
         of every episode whose index is a multiple of it if it is > 0 (0: collisions only; None: none).
-        `nthread`: MuJoCo threads stepping the worlds."""
+        `nthread`: MuJoCo threads stepping the worlds. `packed`: this run's arena and adversary in a pack
+        (`mjarl.testing.packing.AttackPack` builds them, and steps the run)."""
         if rerun_every is not None and not (isinstance(rerun_every, int) and rerun_every >= 0):
             raise ConfigError(f"rerun_every must be a non-negative integer, got {rerun_every!r}")
         self.config, self.out, self.rerun_every = config, Path(out), rerun_every
         a2c = a2c or A2CConfig(actor_lr=config.actor_lr)
         self.spec = config.spec()  # everything that can refuse the run does so before the folder is touched
-        self.arena = Arena(self.spec, config.worlds, seed=config.seed, nthread=nthread)
-        self.adversary = adversaries.make(config.adversary, self.arena, config.seed, a2c)
+        if packed is not None:
+            self.arena, self.adversary = packed
+        else:
+            self.arena = Arena(self.spec, config.worlds, seed=config.seed, nthread=nthread)
+            self.adversary = adversaries.make(config.adversary, self.arena, config.seed, a2c)
         self.recorder = EpisodeRecorder(self.arena, config.episodes, config.seed, with_cases_of=self._wants_case)
         self.follower_name = self.recorder.follower_name
         self.lock = files.FolderLock(self.out)  # one writer per folder, held while this run lives
@@ -212,6 +217,11 @@ class AttackRun:
         """One collect of the adversary (a chunk of control steps in every world), recorded."""
         self.adversary.collect(on_step=self._on_step, on_reset=self.recorder.on_reset)
         self.updates += 1
+
+    def after_collect(self, stop_requested: bool = False) -> None:
+        """The periodic checkpoint after a collect (and one at once if a stop was asked for)."""
+        if self.updates % self.config.checkpoint_every == 0 or self.done or stop_requested:
+            self._save_checkpoint()
 
     def _on_step(self, step, ended, intent) -> None:
         for episode in self.recorder.on_step(step, ended, intent):
