@@ -367,7 +367,7 @@ def _cmd_campaign(args) -> int:
                              cores=args.jobs or os.cpu_count() or 1)
     with StopSignals() as stop:
         results = run_campaign(config, args.out, jobs=args.jobs, ray_address=args.ray, progress=not args.quiet,
-                               stop=stop)
+                               stop=stop, pack=args.pack)
     for r in results:
         failures = r.get("follower_failures")
         print(f"{r['folder']}: {r['episodes']} episodes, {r['collisions']} collisions, "
@@ -407,7 +407,7 @@ def _cmd_power(args) -> int:
 
         with StopSignals() as stop:
             path = run_power(config, args.out, jobs=args.jobs, ray_address=args.ray, progress=not args.quiet,
-                             command=command, stop=stop)
+                             command=command, stop=stop, pack=args.pack)
     print(path.read_text().split("## Every cell")[0].rstrip())
     print(f"\nfull table: {path}")
     return 0
@@ -433,6 +433,14 @@ def _cmd_bench(args) -> int:
     for line in bench.table(tuple(args.worlds), args.seconds, args.threads):
         print(line, flush=True)
     return 0
+
+
+def _add_pack(p: argparse.ArgumentParser) -> None:
+    from mjarl.testing.packing import MAX_PACK
+
+    p.add_argument("--pack", type=int, metavar="N",
+                   help=f"runs that share one MuJoCo Batch, stepped together (default {MAX_PACK}; 1: each run alone). "
+                        "Run folders are the same either way and resume either way")
 
 
 def _add_yes(p: argparse.ArgumentParser) -> None:
@@ -562,8 +570,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--adversaries", nargs="+", metavar="METHOD",
                    help="override the attack methods, one run of each per cell (`mjarl adversaries`)")
     p.add_argument("--worlds", type=int, help="parallel episodes inside one run (default: 16)")
-    p.add_argument("--jobs", type=int, help="parallel runs (default: CPU count)")
+    p.add_argument("--jobs", type=int, help="parallel workers (default: CPU count)")
     p.add_argument("--ray", metavar="ADDRESS", help="run on Ray: 'local' starts a local instance, or an address")
+    _add_pack(p)
     p.add_argument("--no-report", action="store_true")
     p.add_argument("--drive-test-hours", type=float, default=1.0, help="scripted test length in the report")
     p.add_argument("--quiet", action="store_true")
@@ -580,8 +589,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, nargs="+", help="override the seeds")
     p.add_argument("--episodes", type=int, help="override the budget: episodes per run")
     p.add_argument("--episode-seconds", type=float, help="override the episode length")
-    p.add_argument("--jobs", type=int, help="parallel runs (default: CPU count)")
+    p.add_argument("--jobs", type=int, help="parallel workers (default: CPU count)")
     p.add_argument("--ray", metavar="ADDRESS", help="run on Ray: 'local' starts a local instance, or an address")
+    _add_pack(p)
     p.add_argument("--report-only", action="store_true", help="write power.md from the runs so far, run nothing")
     p.add_argument("--quiet", action="store_true")
     _add_yes(p)

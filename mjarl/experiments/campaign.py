@@ -117,16 +117,37 @@ def run_cell(cell_fields: dict, folder: str) -> dict:
     cell_fields = {**cell_fields, "lead_speed_mps": tuple(cell_fields["lead_speed_mps"])}
     run = AttackRun(AttackConfig(**cell_fields), folder)
     stop = _WORKER_STOP[0] if _WORKER_STOP else None
+    with contextlib.suppress(KeyboardInterrupt):  # Ray's cancel: the collect in progress is dropped
+        run.run(progress=False, should_stop=stop)
+    return _summary(run, folder)
+
+
+def run_pack(cells: list[tuple[dict, str]]) -> list[dict]:
+    """Run (or resume) cells together in one pack (`mjarl.testing.packing.AttackPack`); one cell runs
+    alone, exactly as `run_cell`. Returns each cell's summary. A top-level function, for workers."""
+    if len(cells) == 1:
+        return [run_cell(*cells[0])]
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from mjarl.testing.attack import AttackConfig
+    from mjarl.testing.packing import AttackPack
+
+    configs = [AttackConfig(**{**fields, "lead_speed_mps": tuple(fields["lead_speed_mps"])}) for fields, _ in cells]
+    pack = AttackPack([(config, folder) for config, (_, folder) in zip(configs, cells, strict=True)])
+    stop = _WORKER_STOP[0] if _WORKER_STOP else None
     try:
-        finished = run.run(progress=False, should_stop=stop)
-    except KeyboardInterrupt:  # Ray's cancel: the collect in progress is dropped, the last checkpoint stands
-        finished = False
+        pack.run(progress=False, should_stop=stop)
+    except KeyboardInterrupt:  # Ray's cancel: the collect in progress is dropped, the last checkpoints stand
+        pass
+    return [_summary(run, str(folder)) for run, (_, folder) in zip(pack.runs, cells, strict=True)]
+
+
+def _summary(run, folder: str) -> dict:
     rows = run.rows()
     hits = sorted(int(r["episode"]) for r in rows if r["collision"] == "1")
     return {"folder": folder, "episodes": len(rows), "collisions": len(hits),
             "first_collision": hits[0] if hits else None,
             "follower_failures": sum(r.get("follower_failed") == "1" for r in rows),
-            "interrupted": not finished}
+            "interrupted": not run.done}
 
 
 POLL_S = 5.0  # how often the progress bar re-reads the runs' episode counts
@@ -177,22 +198,23 @@ def _stop_workers(pool: ProcessPoolExecutor, pending) -> None:
             os.kill(process.pid, signal.SIGTERM)
 
 
-def _run_local(cells: list, jobs: int, bar: _Progress, stop: StopSignals | None) -> list[dict]:
-    """The cells on a pool of `jobs` local processes. On `stop`, or when a cell fails (a full disk, a
-    follower that raises), the other runs checkpoint and return before this returns or re-raises."""
+def _run_local(packs: list, jobs: int, bar: _Progress, stop: StopSignals | None) -> list[dict]:
+    """The packs of cells on a pool of `jobs` local processes. On `stop`, or when a cell fails (a full
+    disk, a follower that raises), the other runs checkpoint and return before this returns or re-raises."""
     results: list[dict] = []
     forwarded = False
     with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker) as pool:
-        pending = {pool.submit(run_cell, fields, folder) for fields, folder in cells}
+        pending = {pool.submit(run_pack, cells) for cells in packs}
         shown = time.monotonic()
         try:
             while pending:
                 # Signals are looked at twice a second; the bar, which re-reads every episodes.csv, every POLL_S.
                 done, pending = wait(pending, timeout=0.5 if stop is not None else POLL_S,
                                      return_when=FIRST_COMPLETED)
-                results += [future.result() for future in done if not future.cancelled()]
+                finished = [future.result() for future in done if not future.cancelled()]
+                results += [summary for summaries in finished for summary in summaries]
                 if done or time.monotonic() - shown >= POLL_S:
-                    bar.refresh(len(done))
+                    bar.refresh(sum(len(summaries) for summaries in finished))
                     shown = time.monotonic()
                 if stop is not None and stop() and not forwarded:
                     forwarded = True
@@ -210,8 +232,12 @@ def check_jobs(jobs: object) -> None:
 
 
 def run_campaign(config: CampaignConfig, out: Path, jobs: int | None = None, ray_address: str | None = None,
-                 progress: bool = True, stop: StopSignals | None = None) -> list[dict]:
+                 progress: bool = True, stop: StopSignals | None = None, pack: int | None = None) -> list[dict]:
     """Run every cell not yet finished; `ray_address` ("local" for a local Ray instance) runs them on Ray.
+
+    Cells run in packs (`mjarl.testing.packing`): up to `pack` runs (default MAX_PACK; 1: every run
+    alone) share one Batch, and a pack is one job of a worker. Packing changes no run's folder: a campaign
+    packed resumes unpacked and the other way round.
 
     `stop` (a `StopSignals`): once it says a signal came, cells not started are dropped and
     `RunInterrupted` is raised; rerunning the campaign resumes it. On local processes the signal is passed
@@ -220,7 +246,14 @@ def run_campaign(config: CampaignConfig, out: Path, jobs: int | None = None, ray
     check_jobs(jobs)
     _lock = files.FolderLock(out)  # one writer per folder, until this returns
     out = files.claim(out, config.card(), name="campaign.json")
-    cells = [(dataclasses.asdict(c), str(cell_dir(out, c))) for c in config.cells()]
+    from mjarl.testing.packing import MAX_PACK, plan
+
+    configs = config.cells()
+    cells = [(dataclasses.asdict(c), str(cell_dir(out, c))) for c in configs]
+
+    def packs_for(workers: int) -> list[list[tuple[dict, str]]]:
+        return [[cells[i] for i in members] for members in plan(configs, workers, MAX_PACK if pack is None else pack)]
+
     bar = _Progress([folder for _, folder in cells], config.episodes * len(cells), progress)
     results = []
     if ray_address is not None:
@@ -233,12 +266,14 @@ def run_campaign(config: CampaignConfig, out: Path, jobs: int | None = None, ray
             ray.init(address=None if ray_address == "local" else ray_address, num_cpus=jobs,
                      include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
         try:
-            remote = ray.remote(num_cpus=1)(run_cell)
-            pending = [remote.remote(fields, folder) for fields, folder in cells]
+            remote = ray.remote(num_cpus=1)(run_pack)
+            workers = jobs or max(1, int(ray.cluster_resources().get("CPU", 1)))
+            pending = [remote.remote(members) for members in packs_for(workers)]
             while pending:
                 done, pending = ray.wait(pending, num_returns=1, timeout=0.5 if stop is not None else POLL_S)
-                results += ray.get(done)
-                bar.refresh(len(done))
+                finished = ray.get(done)
+                results += [summary for summaries in finished for summary in summaries]
+                bar.refresh(sum(len(summaries) for summaries in finished))
                 if stop is not None and stop():
                     # Ray interrupts each task (KeyboardInterrupt in run_cell): a run keeps its last
                     # checkpoint, which resumes exactly, as after a kill.
@@ -246,13 +281,14 @@ def run_campaign(config: CampaignConfig, out: Path, jobs: int | None = None, ray
                         ray.cancel(ref, force=False)
                     for ref in pending:
                         with contextlib.suppress(ray.exceptions.TaskCancelledError, ray.exceptions.RayTaskError):
-                            results.append(ray.get(ref))
+                            results += ray.get(ref)
                     pending = []
         finally:
             if started_here:
                 ray.shutdown()
     else:
-        results = _run_local(cells, jobs or os.cpu_count() or 1, bar, stop)
+        workers = jobs or os.cpu_count() or 1
+        results = _run_local(packs_for(workers), workers, bar, stop)
     bar.close()
     if stop is not None and stop():
         from mjarl.testing.attack import RunInterrupted

@@ -271,6 +271,7 @@ def run_power(
     progress: bool = True,
     command: str = "mjarl power",
     stop: StopSignals | None = None,
+    pack: int | None = None,
 ) -> Path:
     """Run (or resume) every run of the benchmark, then write power.json, power.md and the plots. `stop`:
     as `run_campaign`'s (a signal checkpoints every run and raises `RunInterrupted`)."""
@@ -279,7 +280,8 @@ def run_power(
     _lock = files.FolderLock(out)  # one writer per folder, until this returns
     files.claim(out, dataclasses.asdict(config), name="power_config.json")
     files.atomic_write_text(out / COMMAND_FILE, command + "\n")
-    run_campaign(config.campaign(), out / "runs", jobs=jobs, ray_address=ray_address, progress=progress, stop=stop)
+    run_campaign(config.campaign(), out / "runs", jobs=jobs, ray_address=ray_address, progress=progress, stop=stop,
+                 pack=pack)
     return write_power(config, out, command)
 
 
