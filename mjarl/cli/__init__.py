@@ -430,7 +430,9 @@ def _cmd_report(args) -> int:
 def _cmd_bench(args) -> int:
     from mjarl.experiments import bench
 
-    for line in bench.table(tuple(args.worlds), args.seconds, args.threads):
+    lines = (bench.grid(args.learners, seconds=args.seconds * 10) if args.grid
+             else bench.table(tuple(args.worlds), args.seconds, args.threads))
+    for line in lines:
         print(line, flush=True)
     return 0
 
@@ -610,6 +612,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seconds", type=float, default=options.default_arg(bench.table, "seconds"),
                    help="measuring time per cell")
     p.add_argument("--threads", type=int, default=options.default_arg(bench.table, "nthread"), help="Batch threads")
+    p.add_argument("--grid", action="store_true",
+                   help="the grid's workload instead (paper runs of 16 worlds): episodes per core-hour alone vs "
+                        "packed, measuring for 10x --seconds")
+    p.add_argument("--learners", type=int, default=options.default_arg(bench.grid, "learners"),
+                   help="runs in the --grid workload (and in its pack)")
     p.set_defaults(func=_cmd_bench)
     return parser
 

@@ -193,3 +193,77 @@ def table(worlds=(1, 16, 64, 256), seconds: float = 2.0, nthread: int = 1):
             f"{n:>5} {r['a']:>10,.0f} {r['b']:>12,.0f} {r['c']:>10,.0f} {r['d']:>10,.0f} {r['e']:>11,.0f}"
             f"   {ratios}   {peak:,.0f}"
         )
+
+
+def _rss_mib() -> float:
+    """This process's resident memory now, MiB (Linux; 0 where /proc is missing)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except OSError:
+        return 0.0
+
+
+def grid(learners: int = 16, worlds: int = 16, seconds: float = 20.0, adversary: str = "paper"):
+    """`mjarl bench --grid`: the grid's real workload (`learners` attack runs of `worlds` worlds each, the
+    `paper` adversary by default, followers il and rl in turn, the paper's four ranges in turn) in two
+    configurations, measured in interleaved rounds on one core: every run alone on a Batch of its own at
+    5 ms (how campaigns ran before packing), and the runs packed into one Batch at the task's default
+    physics timestep. Yields the table's lines, ending with the ratio."""
+    from mjarl.experiments.campaign import PAPER_SPEED_RANGES
+    from mjarl.testing.attack import AttackConfig, AttackRun
+    from mjarl.testing.packing import MAX_PACK, AttackPack
+
+    if not (isinstance(learners, int) and 1 <= learners <= MAX_PACK) or not (isinstance(worlds, int) and worlds >= 1):
+        raise ConfigError(f"--grid needs 1 to {MAX_PACK} learners and >= 1 worlds, got {learners} and {worlds}")
+    torch.set_num_threads(1)
+    spec = _spec()
+    configs = [AttackConfig(follower=("il", "rl")[i % 2], lead_speed_mps=PAPER_SPEED_RANGES[(i // 2) % 4], seed=i,
+                            episodes=10**9, worlds=worlds, checkpoint_every=10**9, adversary=adversary)
+               for i in range(learners)]
+    yield (f"mjarl bench --grid: {os.cpu_count()} cores, mujoco {mujoco.__version__}, {learners} `{adversary}` runs "
+           f"of {worlds} worlds, episodes of {spec.episode_s:g} s, one core; interleaved rounds, ~{seconds:g} s")
+    with tempfile.TemporaryDirectory() as tmp:
+        memory = {}
+        before = _rss_mib()
+        alone = [AttackRun(c, f"{tmp}/alone_{i}") for i, c in enumerate(configs)]
+        memory["alone"] = _rss_mib() - before
+        before = _rss_mib()
+        packed = AttackPack([(c, f"{tmp}/packed_{i}") for i, c in enumerate(configs)])
+        memory["packed"] = _rss_mib() - before
+        steps = {"alone": 0, "packed": 0}
+        spent = {"alone": 0.0, "packed": 0.0}
+        timesteps = {"alone": alone[0].spec.physics_timestep_s, "packed": packed.runs[0].spec.physics_timestep_s}
+
+        def one_round(count: bool) -> None:
+            t = time.perf_counter()
+            for run in alone:
+                run.collect()
+            if count:
+                spent["alone"] += time.perf_counter() - t
+                steps["alone"] += learners * worlds * _collect_steps(alone[0])
+            t = time.perf_counter()
+            packed.collect()
+            if count:
+                spent["packed"] += time.perf_counter() - t
+                steps["packed"] += learners * worlds * _collect_steps(alone[0])
+
+        one_round(count=False)  # warm-up
+        start = time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            one_round(count=True)
+    per_hour = {k: steps[k] / spent[k] * 3600 / spec.episode_steps for k in steps}
+    yield f"{'configuration':<44} {'episodes/core-hour':>19} {'world-steps/s':>14} {'memory MiB':>11}"
+    labels = {"alone": f"one learner per Batch, {timesteps['alone'] * 1000:g} ms physics",
+              "packed": f"{learners} learners packed, {timesteps['packed'] * 1000:g} ms physics"}
+    for key in ("alone", "packed"):
+        yield (f"{labels[key]:<44} {per_hour[key]:>19,.0f} {steps[key] / spent[key]:>14,.0f} {memory[key]:>11,.0f}")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    yield f"ratio packed / alone: {per_hour['packed'] / per_hour['alone']:.2f}   (peak memory {peak:,.0f} MiB)"
+
+
+def _collect_steps(run) -> int:
+    """Control steps one collect of a run takes in each world."""
+    from mjarl.testing.adversaries import CHUNK_STEPS
+
+    return run.adversary.learner.config.n_steps if run.config.adversary == "paper" else CHUNK_STEPS

@@ -24,13 +24,16 @@ from mjarl.learn.a2c import A2C, A2CConfig, n_step_returns, policy_loss
 from mjarl.nn.nets import scale_obs
 from mjarl.nn.stacked import StackedActor, StackedCritic
 
+LSTMState = tuple[torch.Tensor, torch.Tensor]
+
 
 class PackedA2C:
     """The learners of one `ArenaPack` (one `A2C` per arena, seeds `seeds`), all with `config`."""
 
     def __init__(self, pack: ArenaPack, config: A2CConfig, seeds: list[int]) -> None:
         counts = {arena.num_worlds for arena in pack.arenas}
-        limits = {(arena.spec.agent, arena.spec.lead_accel_mps2, arena.spec.follower_accel_mps2) for arena in pack.arenas}
+        limits = {(arena.spec.agent, arena.spec.lead_accel_mps2, arena.spec.follower_accel_mps2)
+                  for arena in pack.arenas}
         if len(counts) > 1 or len(limits) > 1:
             raise ConfigError("packed A2C learners need the same world count and action range in every arena, "
                               f"got worlds {sorted(counts)} and agents/ranges {sorted(limits)}")
@@ -87,10 +90,19 @@ class PackedA2C:
     def collect_and_update(self, on_steps: list, on_resets: list) -> None:
         """As `A2C.collect_and_update`, for every active arena of the pack at once; `on_steps[i]` and
         `on_resets[i]` are learner i's callbacks (or None). Inactive arenas' learners stand still."""
-        cfg, arenas, active = self.config, self.pack.arenas, self.pack.active.copy()
-        count, n = len(arenas), arenas[0].num_worlds
-        learners = self.learners
+        active = self.pack.active.copy()
         state0 = (self.state[0].detach(), self.state[1].detach())
+        rollout, state = self._rollout(state0, active, on_steps, on_resets)
+        keep = torch.from_numpy(active)[:, None, None]
+        self.state = (torch.where(keep, state[0], state0[0]), torch.where(keep, state[1], state0[1]))
+        self._update(state0, active, *rollout)
+        self.steps += active
+
+    def _rollout(self, state0: LSTMState, active: np.ndarray, on_steps: list, on_resets: list
+                 ) -> tuple[tuple[torch.Tensor, ...], LSTMState]:
+        """n control steps of every active arena; returns the stacked sequences and the final LSTM state."""
+        cfg, arenas, learners = self.config, self.pack.arenas, self.learners
+        count, n = len(arenas), arenas[0].num_worlds
         obs_seq, start_seq, x_seq, rew_seq, ended_seq, tail_seq = [], [], [], [], [], []
         with torch.no_grad():
             state = state0
@@ -101,47 +113,52 @@ class PackedA2C:
                 x = mu[0] + var[0].sqrt() * noise
                 accel = learners[0].to_accel(x.numpy().astype(np.float64))
                 steps = self.pack.step([accel[i] for i in range(count)])
-                next_obs, rewards, ended = self.obs.clone(), torch.zeros(count, n), torch.zeros(count, n, dtype=torch.bool)
-                truncated = torch.zeros(count, n, dtype=torch.bool)
+                next_obs, rewards = self.obs.clone(), torch.zeros(count, n)
+                ended, truncated = torch.zeros(count, n, dtype=torch.bool), torch.zeros(count, n, dtype=torch.bool)
                 for i, step in enumerate(steps):
-                    if step is None:
-                        continue
-                    next_obs[i] = scale_obs(torch.from_numpy(step.obs.agent_vector()))
-                    rewards[i] = torch.from_numpy(step.reward).float()
-                    ended[i] = torch.from_numpy(step.terminated | step.truncated)
-                    truncated[i] = torch.from_numpy(step.truncated)
-                tail = torch.zeros(count, n)
-                if truncated.any():
-                    tail = torch.where(truncated, self.critic(next_obs), tail)
+                    if step is not None:
+                        next_obs[i] = scale_obs(torch.from_numpy(step.obs.agent_vector()))
+                        rewards[i] = torch.from_numpy(step.reward).float()
+                        ended[i] = torch.from_numpy(step.terminated | step.truncated)
+                        truncated[i] = torch.from_numpy(step.truncated)
+                tail = torch.where(truncated, self.critic(next_obs), 0.0) if truncated.any() else torch.zeros(count, n)
                 obs_seq.append(self.obs)
                 start_seq.append(self.starts)
                 x_seq.append(x)
                 rew_seq.append(rewards)
                 ended_seq.append(ended)
                 tail_seq.append(tail)
-                mu_mps2 = learners[0].to_accel(mu[0].numpy().astype(np.float64))
-                sigma_mps2 = var[0].sqrt().numpy() * (learners[0].action_high - learners[0].action_low) / 2
-                for i, step in enumerate(steps):
-                    if step is None:
-                        continue
-                    done = ended[i].numpy()
-                    if on_steps[i] is not None:
-                        on_steps[i](step, done, {"mu_mps2": mu_mps2[i], "sigma_mps2": sigma_mps2[i]})
-                    if done.any():
-                        rows = arenas[i].reset_ended(done)
-                        next_obs[i][ended[i]] = scale_obs(torch.from_numpy(arenas[i].obs.agent_vector()))[ended[i]]
-                        if on_resets[i] is not None:
-                            on_resets[i](rows)
+                self._report(steps, ended, mu, var, next_obs, on_steps, on_resets)
                 self.obs, self.starts = next_obs, ended.clone()
             last_value = self.critic(self.obs)
-        keep = torch.from_numpy(active)[:, None, None]
-        self.state = (torch.where(keep, state[0], state0[0]), torch.where(keep, state[1], state0[1]))
-        obs_t, starts_t, x_t = torch.stack(obs_seq), torch.stack(start_seq), torch.stack(x_seq)
-        rewards_t = torch.stack(rew_seq)
-        with torch.no_grad():
-            returns = n_step_returns(rewards_t, torch.stack(ended_seq), torch.stack(tail_seq), last_value, cfg.gamma)
-        weight = torch.from_numpy(active.astype(np.float32))  # inactive learners get no gradient
+            returns = n_step_returns(torch.stack(rew_seq), torch.stack(ended_seq), torch.stack(tail_seq), last_value,
+                                     cfg.gamma)
+        return (torch.stack(obs_seq), torch.stack(start_seq), torch.stack(x_seq), returns), state
 
+    def _report(self, steps: list, ended: torch.Tensor, mu: torch.Tensor, var: torch.Tensor, next_obs: torch.Tensor,
+                on_steps: list, on_resets: list) -> None:
+        """Each learner's callbacks for one control step, and the restart of its ended worlds."""
+        first = self.learners[0]
+        mu_mps2 = first.to_accel(mu[0].numpy().astype(np.float64))
+        sigma_mps2 = var[0].sqrt().numpy() * (first.action_high - first.action_low) / 2
+        for i, step in enumerate(steps):
+            if step is None:
+                continue
+            done = ended[i].numpy()
+            if on_steps[i] is not None:
+                on_steps[i](step, done, {"mu_mps2": mu_mps2[i], "sigma_mps2": sigma_mps2[i]})
+            if done.any():
+                arena = self.pack.arenas[i]
+                rows = arena.reset_ended(done)
+                next_obs[i][ended[i]] = scale_obs(torch.from_numpy(arena.obs.agent_vector()))[ended[i]]
+                if on_resets[i] is not None:
+                    on_resets[i](rows)
+
+    def _update(self, state0: LSTMState, active: np.ndarray, obs_t: torch.Tensor, starts_t: torch.Tensor,
+                x_t: torch.Tensor, returns: torch.Tensor) -> None:
+        """One critic and one actor update of every active learner (each its own loss, summed)."""
+        cfg = self.config
+        weight = torch.from_numpy(active.astype(np.float32))  # inactive learners get no gradient
         values = self.critic(obs_t)
         per_learner = ((returns - values) ** 2).mean(dim=(0, 2))  # value_loss of each learner
         self.critic_opt.zero_grad()
@@ -152,14 +169,13 @@ class PackedA2C:
         mu, var, _ = self.actor(obs_t, state0, starts_t)
         advantage = returns - values.detach()
         losses = torch.stack([policy_loss(x_t[:, i], mu[:, i], var[:, i], advantage[:, i], cfg.entropy_coef)
-                              for i in range(count)])
+                              for i in range(len(self.learners))])
         self.actor_opt.zero_grad()
         (losses * weight).sum().backward()
         self._clip(self.actor)
         self._step(self.actor_opt, self.actor, active)
-        self.steps += active
 
-    def _clip(self, stacked) -> None:
+    def _clip(self, stacked: torch.nn.Module) -> None:
         """Each learner's gradient norm clipped to max_grad_norm, as `clip_grad_norm_` does alone."""
         limit = self.config.max_grad_norm
         if limit <= 0:
@@ -171,7 +187,7 @@ class PackedA2C:
             g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
 
     @staticmethod
-    def _step(opt, stacked, active: np.ndarray) -> None:
+    def _step(opt: torch.optim.Optimizer, stacked: torch.nn.Module, active: np.ndarray) -> None:
         """One RMSProp step, leaving the parameters and statistics of inactive learners as they were."""
         if active.all():
             opt.step()

@@ -63,7 +63,8 @@ class StackedActor(Stacked):
         zeros = torch.zeros(self.count, n, self.lstm_size)
         return zeros, zeros.clone()
 
-    def forward(self, obs: torch.Tensor, state, starts: torch.Tensor | None = None):
+    def forward(self, obs: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor], starts: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
         steps, count, n, _ = obs.shape
         x = obs.transpose(0, 1).reshape(count, steps * n, -1)  # (L, T N, obs)
         for layer in (0, 2, 4):

@@ -387,7 +387,9 @@ def new_batch(highway: HighwayModel, spec: TaskSpec, num_worlds: int, nthread: i
     try:
         return mujoco.batch.Batch(model, num_worlds, nthread=nthread)
     except (MemoryError, RuntimeError) as exc:  # std::bad_alloc arrives as MemoryError
-        raise ConfigError(f"cannot allocate {num_worlds} worlds ({type(exc).__name__}: {exc}); use fewer worlds") from None
+        raise ConfigError(
+            f"cannot allocate {num_worlds} worlds ({type(exc).__name__}: {exc}); use fewer worlds"
+        ) from None
 
 
 class PhysicsPack:
@@ -420,7 +422,7 @@ class PhysicsPack:
         self.active = np.ones(len(self.members), dtype=bool)
         """Members whose worlds step; one that has finished its run can be left standing."""
 
-    def step(self) -> list[Observation]:
+    def step(self) -> list[Observation | None]:
         """One control step of every active member, whose commands `WorldBatch.apply` has set; returns
         each active member's observation (None for the others)."""
         ids = np.concatenate([np.arange(m.batch.start, m.batch.stop)

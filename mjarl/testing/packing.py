@@ -45,7 +45,8 @@ def check_packable(configs: list[AttackConfig]) -> None:
         raise ConfigError(f"a pack holds at most {MAX_PACK} runs, got {len(configs)}")
     kinds = {pack_kind(c) for c in configs}
     if len(kinds) > 1:
-        raise ConfigError(f"`paper` runs pack only with `paper` runs, got methods {sorted({c.adversary for c in configs})}")
+        methods = sorted({c.adversary for c in configs})
+        raise ConfigError(f"`paper` runs pack only with `paper` runs, got methods {methods}")
     if kinds == {"paper"} and len({(c.worlds, c.actor_lr) for c in configs}) > 1:
         raise ConfigError("packed `paper` runs need the same worlds and actor_lr")
 
