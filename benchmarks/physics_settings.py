@@ -1,14 +1,17 @@
-"""Longer physics steps against the physics evidence: for each MuJoCo timestep (substeps of the 40 ms
-control step), full braking from 30 m/s against min(6, mu g) and v^2 / (2 a), braking at 90 % of mu g
-(tyres gripping), +2 m/s^2 drive, 300 s of random commands at mu 0.4, and the physics rate on the
-braking run, as a ratio to 5 ms in the same run.
+"""Longer physics steps against the physics evidence: for each brakes setting (TaskSpec.brakes) and MuJoCo
+timestep (substeps of the 40 ms control step), full braking from 30 m/s against min(6, mu g) and
+v^2 / (2 a), braking at 90 % of mu g (tyres gripping), +2 m/s^2 drive, 300 s of random commands at
+mu 0.4, the rear-end contact report, and two rates as ratios to the first row of the same run: control
+steps per second on the braking run (5 worlds, Python included) and physics alone (`Batch.step` of 64
+cruising worlds, one thread).
 
-    python benchmarks/physics_settings.py [--timesteps-ms 5 10 20 40]
+    python benchmarks/physics_settings.py [--brakes locking abs] [--timesteps-ms 5 10 20 40]
 """
 
 import argparse
 import dataclasses
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from conftest import brake_from_30_mps, make_worlds  # noqa: E402
 
 from mjarl import suite  # noqa: E402
-from mjarl.sim.vehicle import GRAVITY_MPS2  # noqa: E402
+from mjarl.sim.vehicle import GRAVITY_MPS2, UD_SPEED_START  # noqa: E402
 
 FRICTIONS = np.array([0.4, 0.55, 0.7, 0.85, 1.0])
 
@@ -61,22 +64,55 @@ def random_300s(spec):
     return int(worlds.warning_counts().sum()), float(np.ptp(np.array(heights), axis=0).max())
 
 
+def collision(spec):
+    """A follower coasting at 15 m/s into a stopped lead 20 m ahead (tests/test_physics.py): control steps
+    from the bumpers' overlap to the sensor's report, and the penetration then over closing speed x step."""
+    worlds = make_worlds(spec, [0.8], [15.0], gap_m=20.0)
+    worlds.sim.qvel[0, worlds.highway.lead.qvel_x] = 0.0
+    worlds.sim.qvel[0, worlds.highway.lead.wheel_qvel] = 0.0
+    worlds.sim.userdata[0, UD_SPEED_START["lead"]] = 0.0
+    worlds.batch.forward()
+    overlap = None
+    for k in range(1, 200):
+        obs = worlds.step([0.0], [0.0])
+        overlap = overlap or (k if obs.gap_m[0] <= 0 else None)
+        if obs.collision[0]:
+            return k - overlap, -obs.gap_m[0] / (15.0 * spec.control_timestep_s)
+    return None, None
+
+
+def physics_rate(spec, num_worlds=64, steps=200):
+    """Control steps per second of `Batch.step` alone, `num_worlds` worlds cruising at 25 m/s."""
+    worlds = make_worlds(spec, np.full(num_worlds, 0.7), 25.0)
+    worlds.step(np.zeros(num_worlds), np.zeros(num_worlds))
+    start = time.perf_counter()
+    for _ in range(steps):
+        worlds.batch.step(nstep=spec.substeps)
+    return steps * num_worlds / (time.perf_counter() - start)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--timesteps-ms", type=float, nargs="+", default=[5, 10, 20, 40])
+    parser.add_argument("--brakes", nargs="+", default=["locking"], choices=["locking", "abs"])
     args = parser.parse_args()
     base = dataclasses.replace(suite.get_spec("highway", "attack_17_30"), lead_speed_mps=(0.0, 45.0))
     print("full braking -6 m/s^2 errors in % at mu", FRICTIONS.tolist(), "(tolerance 5 %)")
-    first_rate = None
-    for ms in args.timesteps_ms:
-        spec = dataclasses.replace(base, physics_timestep_s=ms / 1000)
-        decel, distance, rate = full_braking(spec)
-        first_rate = first_rate or rate
-        warnings, height = random_300s(spec)
-        print(f"{ms:g} ms ({spec.substeps} substeps): decel {np.round(decel, 1).tolist()} distance "
-              f"{np.round(distance, 1).tolist()} | 0.9 mu g {np.round(gripping_braking(spec), 2).tolist()} | "
-              f"+2 m/s^2 {drive(spec):+.2f} | 300 s: {warnings} warnings, height range {height * 1000:.1f} mm | "
-              f"braking physics {rate:,.0f} steps/s = {rate / first_rate:.2f}x")
+    first = None
+    for brakes in args.brakes:
+        for ms in args.timesteps_ms:
+            spec = dataclasses.replace(base, physics_timestep_s=ms / 1000, brakes=brakes)
+            decel, distance, rate = full_braking(spec)
+            warnings, height = random_300s(spec)
+            late, depth = collision(spec)
+            physics = physics_rate(spec)
+            first = first or (rate, physics)
+            print(f"{brakes} {ms:g} ms ({spec.substeps} substeps): decel {np.round(decel, 1).tolist()} distance "
+                  f"{np.round(distance, 1).tolist()} | 0.9 mu g {np.round(gripping_braking(spec), 2).tolist()} | "
+                  f"+2 m/s^2 {drive(spec):+.2f} | 300 s: {warnings} warnings, height range {height * 1000:.1f} mm | "
+                  f"collision reported {late} steps after overlap, penetration {depth:.2f} x closing x step | "
+                  f"braking run {rate:,.0f} steps/s = {rate / first[0]:.2f}x, "
+                  f"physics {physics:,.0f} world-steps/s = {physics / first[1]:.2f}x", flush=True)
 
 
 if __name__ == "__main__":

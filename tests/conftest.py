@@ -8,16 +8,19 @@ import pytest
 from mjarl import suite
 from mjarl.sim.core import EpisodeStart, WorldBatch
 
-# Every physics setting a task can select: the physics tests run on each.
-PHYSICS_TIMESTEPS_S = sorted({suite.get_spec(d, t).physics_timestep_s for d, t in suite.ALL_TASKS})
+# Every physics setting (timestep, brakes) a task selects, and the anti-lock brakes at the longest step,
+# which TaskSpec.brakes offers: the physics tests run on each.
+PHYSICS_SETTINGS = sorted({(suite.get_spec(d, t).physics_timestep_s, suite.get_spec(d, t).brakes)
+                           for d, t in suite.ALL_TASKS} | {(0.04, "abs")})
 
 
-@pytest.fixture(scope="session", params=PHYSICS_TIMESTEPS_S, ids=lambda dt: f"physics_{dt * 1000:g}ms")
+@pytest.fixture(scope="session", params=PHYSICS_SETTINGS, ids=lambda p: f"physics_{p[0] * 1000:g}ms_{p[1]}")
 def open_spec(request):
     """attack_17_30 with the lead speed limits opened to the physics' range (0 to 45 m/s), at each
-    physics timestep that some task selects."""
+    physics setting (timestep, brakes) of PHYSICS_SETTINGS."""
+    timestep, brakes = request.param
     return dataclasses.replace(suite.get_spec("highway", "attack_17_30"), lead_speed_mps=(0.0, 45.0),
-                               physics_timestep_s=request.param)
+                               physics_timestep_s=timestep, brakes=brakes)
 
 
 def make_worlds(spec, friction, speed_mps, gap_m=500.0):

@@ -79,6 +79,29 @@ def test_controller_writes_drive_torque_or_split_brake_friction():
     assert car.effective_mass_kg == pytest.approx(1500 + 4 * 0.4 * 25 * 0.3**2 / 0.3**2)
 
 
+def test_anti_lock_brakes_hold_each_tyre_below_its_grip():
+    """brakes = "abs": each wheel's brake torque is at most 98 % of mu N R (N: static load plus load
+    transfer at the deceleration reached) plus what decelerates the wheel; gentle braking is untouched."""
+    hm = load_highway()
+    car = hm.follower
+    assert car.static_wheel_load_n.sum() == pytest.approx(car.mass_kg * 9.81)
+    assert car.static_wheel_load_n == pytest.approx(np.full(4, car.mass_kg * 9.81 / 4)), "centred: equal loads"
+    height = car.load_transfer_n_per_mps2 * 2 * 2.8 / car.mass_kg  # m h / L per axle, wheelbase 2.8 m
+    assert height == pytest.approx((1400 * 0.55 + 100 * 0.3) / 1500), "centre of mass height above the road"
+    config = ControllerConfig()
+    mu = np.array([[0.4] * 4, [1.0] * 4])
+    locking, anti_lock = (np.zeros((2, hm.model.nv)) for _ in range(2))
+    ctrl = np.zeros((2, hm.model.nu))
+    apply_controller(car, np.array([-9.0, -2.0]), ctrl, locking, config)
+    apply_controller(car, np.array([-9.0, -2.0]), ctrl, anti_lock, config, abs_friction=mu)
+    decel = 0.98 * 0.4 * 9.81
+    load = car.static_wheel_load_n + np.array([1, 1, -1, -1]) * car.load_transfer_n_per_mps2 * decel
+    limit = 0.98 * 0.4 * load * car.wheel_radius_m + car.wheel_inertia_kgm2 * decel / car.wheel_radius_m
+    np.testing.assert_allclose(anti_lock[0, car.wheel_qvel], limit)
+    assert np.all(limit < locking[0, car.wheel_qvel]), "at mu 0.4 the -9 m/s^2 request would lock every wheel"
+    assert np.array_equal(anti_lock[1], locking[1]), "-2 m/s^2 on mu 1.0 is far inside the grip"
+
+
 def test_every_model_element_is_named():
     """House rule 1: bodies, joints, geoms, sites, actuators, pairs, sensors, lights, cameras, materials
     and textures all carry names (ids are resolved by name, never hard-coded)."""

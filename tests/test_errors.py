@@ -10,6 +10,7 @@ import mjarl  # noqa: F401
 from mjarl import suite
 from mjarl.cli import main
 from mjarl.sim.core import EpisodeStart, WorldBatch
+from mjarl.sim.vehicle import ControllerConfig
 
 
 def test_unknown_domain_lists_the_available_ones():
@@ -93,6 +94,10 @@ def test_bad_controller_and_spec_values():
         dataclasses.replace(spec, lead_accel_mps2=(1.0, 2.0))
     with pytest.raises(ValueError, match="agent must be one of"):
         dataclasses.replace(spec, agent="pedestrian")
+    with pytest.raises(ValueError, match=r"brakes must be one of \('locking', 'abs'\), got 'drum'"):
+        dataclasses.replace(spec, brakes="drum")
+    with pytest.raises(ValueError, match=r"abs_grip_fraction must be in \(0, 1\], got 1.5"):
+        ControllerConfig(abs_grip_fraction=1.5)
     with pytest.raises(ValueError, match="num_worlds must be a positive integer, got 0"):
         WorldBatch(spec, 0)
     with pytest.raises(ValueError, match=r"unknown follower 'nope'; use one of \['il', 'reference', 'rl', 'weak'\]"):

@@ -152,14 +152,18 @@ def apply_actions(
     lead_accel_mps2: np.ndarray,
     follower_accel_mps2: np.ndarray,
 ) -> None:
-    """Limit both commands, remember them and the speeds at the step start, and set the wheel actions."""
+    """Limit both commands, remember them and the speeds at the step start, and set the wheel actions
+    (with the task's brakes: locking, or anti-lock limited by each world's road friction)."""
     lead_speed = sim.qvel[:, hm.lead.qvel_x]
     lead_cmd = limit_lead_accel(spec, lead_accel_mps2, lead_speed)
     follower_cmd = np.clip(follower_accel_mps2, *spec.follower_accel_mps2)
     for car, cmd in (("lead", lead_cmd), ("follower", follower_cmd)):
         address = hm.cars[car]
         sim.userdata[:, UD_SPEED_START[car]] = sim.qvel[:, address.qvel_x]
-        sim.userdata[:, UD_ACCEL_CMD[car]] = apply_controller(address, cmd, sim.ctrl, sim.dof_frictionloss, controller)
+        tyre_friction = sim.pair_friction[:, address.tyre_pairs, 0] if spec.brakes == "abs" else None
+        sim.userdata[:, UD_ACCEL_CMD[car]] = apply_controller(
+            address, cmd, sim.ctrl, sim.dof_frictionloss, controller, abs_friction=tyre_friction
+        )
 
 
 def reward(spec: TaskSpec, obs: Observation) -> np.ndarray:

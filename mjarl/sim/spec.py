@@ -17,6 +17,7 @@ from mjarl.sim import resources
 
 AGENTS = ("lead", "follower")
 REWARDS = ("inverse_headway", "headway_tracking")
+BRAKES = ("locking", "abs")
 PHYSICS_SPEED_LIMITS_MPS = (0.0, 45.0)
 """Speeds a task may ask for, m/s. tests/test_physics.py checks 300 s of cruising at 35 m/s and full
 braking from 30 m/s; 45 m/s leaves headroom above the drive test's 40 m/s lead."""
@@ -98,18 +99,28 @@ class TaskSpec:
     """Agent step, s; the physics substeps in between."""
     physics_timestep_s: float = 0.005
     """MuJoCo timestep, s; must divide control_timestep_s. The trade, measured by
-    benchmarks/physics_settings.py: 5 ms keeps full braking within 3 % of min(6, mu g) even with locked,
-    skidding wheels; 10, 20 and 40 ms are 1.9x to 2.4x cheaper and exact while the tyres grip, but a
-    skidding car then stops 5 to 14 % short of mu g at mu <= 0.55. tests/test_physics.py runs on every
-    timestep a task selects."""
+    benchmarks/physics_settings.py: with locking brakes, 5 ms keeps full braking within 3 % of
+    min(6, mu g) even with locked, skidding wheels; at 8 to 40 ms a skidding car bounces on its tyre
+    contacts and brakes 7 to 14 % short of mu g at mu <= 0.55 (exact while the tyres grip). With
+    brakes = "abs" no tyre skids and 40 ms (one physics step per control step, about 8x cheaper physics
+    than 5 ms) passes tests/test_physics.py, which runs on every (timestep, brakes) a task selects and on
+    40 ms with anti-lock brakes."""
     episode_s: float = 300.0
     """Episode length, s, unless a collision ends it first."""
+    brakes: str = "locking"
+    """"locking": brake torque as asked, so a wheel locks and its tyre skids at mu g once the request
+    exceeds the grip (the shipped physics, right at 5 ms steps only). "abs": anti-lock brakes hold each
+    tyre just below its adhesion limit (mjarl.sim.vehicle.apply_controller), so no tyre ever skids; this
+    keeps braking within 2.5 % of min(request, mu g) at 10, 20 and 40 ms physics steps, which pass
+    tests/test_physics.py (benchmarks/physics_settings.py --brakes abs)."""
 
     def __post_init__(self) -> None:  # noqa: PLR0912  (one flat check per field, in field order)
         if self.agent not in AGENTS:
             raise SpecError(f"agent must be one of {AGENTS}, got {self.agent!r}")
         if self.reward not in REWARDS:
             raise SpecError(f"reward must be one of {REWARDS}, got {self.reward!r}")
+        if self.brakes not in BRAKES:
+            raise SpecError(f"brakes must be one of {BRAKES}, got {self.brakes!r}")
         lo, hi = PHYSICS_SPEED_LIMITS_MPS
         set_ = lambda field, v: object.__setattr__(self, field, v)  # noqa: E731 (frozen dataclass)
         set_("lead_speed_mps", _pair("lead_speed_mps", self.lead_speed_mps, lo, hi))

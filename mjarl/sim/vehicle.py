@@ -49,6 +49,9 @@ class CarAddress:
     wheel_radius_m: float
     mass_kg: float  # the car's whole mass (chassis subtree), what its momentum is made of
     effective_mass_kg: float  # translating mass plus wheel inertia / R^2: what a wheel torque accelerates
+    wheel_inertia_kgm2: float  # one wheel's inertia about its axle
+    static_wheel_load_n: np.ndarray  # (4,) each tyre's normal load at rest, WHEELS order
+    load_transfer_n_per_mps2: float  # normal load moved from each rear to each front tyre per m/s^2 of braking
 
 
 def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
@@ -75,6 +78,17 @@ def _resolve_car(model: mujoco.MjModel, car: str) -> CarAddress:
     radius = float(model.geom_size[wheel_geom, 0])
     wheel_inertia = float(model.body_inertia[wheel_body, 1])  # about the axle (y)
     mass = float(model.body_subtreemass[chassis])
+    # Axle loads from the geometry at qpos0 (wheels touching the road at z = 0): static split by the
+    # centre of mass' place between the axles; braking at a moves m a h / L of load onto the front axle.
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    com = data.subtree_com[chassis]
+    wheel_x = np.array([data.xpos[model.geom_bodyid[_id(model, G, f"{car}/wheel_{w}")], 0] for w in WHEELS])
+    front_x, rear_x = wheel_x[:2].mean(), wheel_x[2:].mean()
+    wheelbase = front_x - rear_x
+    front_share = (com[0] - rear_x) / wheelbase
+    axle_load = mass * GRAVITY_MPS2 * np.array([front_share, front_share, 1 - front_share, 1 - front_share]) / 2
     return CarAddress(
         name=car,
         qpos_x=int(model.jnt_qposadr[joint["slide_x"]]),
@@ -90,6 +104,9 @@ def _resolve_car(model: mujoco.MjModel, car: str) -> CarAddress:
         wheel_radius_m=radius,
         mass_kg=mass,
         effective_mass_kg=mass + len(WHEELS) * wheel_inertia / radius**2,
+        wheel_inertia_kgm2=wheel_inertia,
+        static_wheel_load_n=axle_load,
+        load_transfer_n_per_mps2=mass * float(com[2]) / wheelbase / 2,
     )
 
 
@@ -156,6 +173,10 @@ class ControllerConfig:
     """Largest braking deceleration any car may request, m/s^2; tyres cap it at mu g anyway."""
     front_brake_share: float = 0.6
     """Fraction of the brake torque on the front axle (the rest on the rear), as in passenger cars."""
+    abs_grip_fraction: float = 0.98
+    """With anti-lock brakes (TaskSpec.brakes = "abs"), the fraction of its tyre's adhesion limit
+    mu N R that a wheel's brake torque may reach. 1.0 puts the tyres on the edge of the friction cone
+    and they start to slide (measured: 9 to 13 % short of mu g at 10-40 ms steps); 0.995 still held."""
 
     def __post_init__(self) -> None:
         if not self.max_accel_mps2 > 0 or not self.max_decel_mps2 > 0:
@@ -165,6 +186,8 @@ class ControllerConfig:
             )
         if not 0.0 <= self.front_brake_share <= 1.0:
             raise ConfigError(f"front_brake_share must be in [0, 1], got {self.front_brake_share}")
+        if not 0.0 < self.abs_grip_fraction <= 1.0:
+            raise ConfigError(f"abs_grip_fraction must be in (0, 1], got {self.abs_grip_fraction}")
 
 
 def apply_controller(
@@ -173,6 +196,7 @@ def apply_controller(
     ctrl: np.ndarray,
     dof_frictionloss: np.ndarray,
     config: ControllerConfig,
+    abs_friction: np.ndarray | None = None,
 ) -> np.ndarray:
     """Write one car's wheel actions for a desired acceleration in every world; return the clipped command.
 
@@ -182,6 +206,17 @@ def apply_controller(
     torque exceeds what the tyre can transmit (the car then slides at mu g) and holds a stopped car
     without driving it backwards, as a signed motor torque would. Shapes: accel (N,), ctrl (N, nu),
     dof_frictionloss (N, nv).
+
+    Anti-lock brakes: given `abs_friction`, each tyre's road friction (N, 4), every wheel's brake torque
+    is further limited to `config.abs_grip_fraction` of what its tyre can transmit, mu N R, plus the
+    torque that decelerates the wheel itself. N is the static load plus the load transfer at the
+    deceleration the car will reach, min(request, grip fraction x mu g). That is where an ideal per-wheel
+    ABS holds each tyre (the front/rear split stays as it is): the wheels keep rolling at peak grip and
+    the tyre contacts never slide. It matters for MuJoCo: a sliding elliptic-cone contact lifts the
+    wheel, and with the contact as the only suspension a skidding car bounces, which at 8 to 40 ms steps
+    costs 7 to 14 % of the friction-limited deceleration (benchmarks/physics_settings.py). Python sets
+    the limit once per control step; a wheel that a passing load dip locks spins up again, since its
+    brake is below what the sliding tyre pulls it with.
     """
     accel = np.clip(accel_cmd_mps2, -config.max_decel_mps2, config.max_accel_mps2)
     force_n = car.effective_mass_kg * accel  # total longitudinal force wanted at the contact patches
@@ -190,4 +225,11 @@ def apply_controller(
     brake_torque = np.maximum(-force_n, 0.0) * car.wheel_radius_m
     share = np.array([config.front_brake_share / 2] * 2 + [(1 - config.front_brake_share) / 2] * 2)
     dof_frictionloss[:, car.wheel_qvel] = brake_torque[:, None] * share[None, :]
+    if abs_friction is not None:
+        grip = config.abs_grip_fraction
+        decel = np.minimum(np.maximum(-accel, 0.0), grip * abs_friction.min(axis=1) * GRAVITY_MPS2)
+        load = car.static_wheel_load_n[None, :] + np.outer(decel, [1, 1, -1, -1]) * car.load_transfer_n_per_mps2
+        limit = grip * abs_friction * np.maximum(load, 0.0) * car.wheel_radius_m
+        limit += (car.wheel_inertia_kgm2 / car.wheel_radius_m) * decel[:, None]
+        dof_frictionloss[:, car.wheel_qvel] = np.minimum(dof_frictionloss[:, car.wheel_qvel], limit)
     return accel

@@ -39,6 +39,20 @@ def state_hash(state: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(state, dtype=np.float64).tobytes()).hexdigest()
 
 
+SPEC_FIELDS_ADDED = {"brakes": "locking"}
+"""TaskSpec fields added after the first case files, with the value those files' physics had: written
+only when they differ from it, so older cases keep their content (and the SHA-256 analyses refer to)."""
+
+
+def spec_content(spec: TaskSpec) -> dict:
+    """A task spec as a case file records it (see SPEC_FIELDS_ADDED)."""
+    fields = dataclasses.asdict(spec)
+    for name, value in SPEC_FIELDS_ADDED.items():
+        if fields[name] == value:
+            del fields[name]
+    return fields
+
+
 @dataclasses.dataclass(frozen=True)
 class Case:
     """One recorded collision."""
@@ -62,7 +76,7 @@ class Case:
         """The recorded collision, without the analysis written onto it later."""
         return {
             "format": FORMAT,
-            "spec": dataclasses.asdict(self.spec),
+            "spec": spec_content(self.spec),
             "follower": self.follower,
             "follower_sha256": self.follower_sha256,
             "friction": self.friction,
