@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from mjarl.errors import MjarlError
+from mjarl.sim.spec import LEGACY_PHYSICS
 
 
 class RunFolderError(MjarlError):
@@ -191,6 +192,20 @@ def real_folder(path: str | Path) -> Path:
     return path
 
 
+CARD_ABSENT_MEANS = {"physics": LEGACY_PHYSICS}
+"""Card entries added later, and what a card without them ran with (shown when a folder is refused)."""
+
+
+def _differences(held: dict, asked: dict) -> str:
+    """The entries in which two cards differ, as 'key (folder: X, asked: Y)'."""
+    parts = []
+    for key in sorted(set(held) | set(asked)):
+        if held.get(key, "<absent>") != asked.get(key, "<absent>"):
+            mine = held.get(key, CARD_ABSENT_MEANS.get(key, "<absent>"))
+            parts.append(f"{key} (folder: {mine}, asked: {asked.get(key, CARD_ABSENT_MEANS.get(key, '<absent>'))})")
+    return "; ".join(parts)
+
+
 def claim(out: str | Path, card: dict, name: str = "config.json") -> Path:
     """Create `out` for the run described by `card`, or accept it if it already holds that same run.
 
@@ -200,8 +215,10 @@ def claim(out: str | Path, card: dict, name: str = "config.json") -> Path:
     path = out / name
     card = json.loads(json.dumps(card))  # tuples and lists compare alike once written
     if path.exists():
-        if json.loads(path.read_text()) != card:
-            raise RunFolderError(f"{out} holds another run ({path} differs); refusing to mix runs: use a new folder")
+        held = json.loads(path.read_text())
+        if held != card:
+            raise RunFolderError(f"{out} holds another run ({path} differs in {_differences(held, card)}); "
+                                 "refusing to mix runs: use a new folder, or ask for the run it holds")
     elif out.exists() and any(p not in (tmp_path_for(path), out / LOCK_NAME) for p in out.iterdir()):
         # a killed claim's tmp and the folder's lock are no run
         raise RunFolderError(f"{out} is not empty and holds no run ({name} is missing): use a new folder")

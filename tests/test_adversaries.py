@@ -12,6 +12,8 @@ import pytest
 
 from mjarl.cli import main
 from mjarl.errors import MjarlError
+from mjarl.files import RunFolderError
+from mjarl.sim.spec import LEGACY_PHYSICS
 from mjarl.testing import adversaries
 from mjarl.testing.attack import AttackConfig, AttackRun
 from mjarl.testing.cases import Case, replay
@@ -48,7 +50,8 @@ def _followers_clean(rows, new_from=0):
 )
 def test_paper_is_the_a2c_of_mjarl_0_1_bit_for_bit(tmp_path, follower, speeds, episodes, episode_s, seed, recorded):
     # The recorded rows came from `mjarl attack --follower F --lead-speed 12 35 --episodes 12 --worlds 4
-    # --episode-seconds T --seed S` with mjarl 0.1.0 (before the attack methods and the layered layout).
+    # --episode-seconds T --seed S` with mjarl 0.1.0 (before the attack methods and the layered layout),
+    # whose physics is the legacy setting (5 ms, locking brakes).
     config = AttackConfig(
         follower=follower,
         lead_speed_mps=speeds,
@@ -57,6 +60,7 @@ def test_paper_is_the_a2c_of_mjarl_0_1_bit_for_bit(tmp_path, follower, speeds, e
         episode_s=episode_s,
         seed=seed,
         adversary="paper",
+        physics=LEGACY_PHYSICS,
     )
     run = AttackRun(config, tmp_path / "run")
     assert run.run(progress=False)
@@ -159,7 +163,9 @@ def test_a_paper_run_interrupted_under_mjarl_0_1_resumes_to_its_uninterrupted_ro
     shutil.copytree(DATA / "paper_0_1_partial_run", folder)
     (folder / "cases").mkdir()
     config = AttackConfig(follower="rl", lead_speed_mps=(12.0, 35.0), episodes=12, worlds=4, episode_s=20.0, seed=0,
-                          checkpoint_every=40, adversary="paper")
+                          checkpoint_every=40, adversary="paper", physics=LEGACY_PHYSICS)
+    with pytest.raises(RunFolderError, match=r"physics \(folder: locking_5ms, asked: abs_40ms\)"):
+        AttackRun(dataclasses.replace(config, physics="abs_40ms"), folder)  # never mixes the two physics
     run = AttackRun(config, folder)
     assert run.finished == 4
     assert run.run(progress=False)

@@ -2,7 +2,9 @@
 
 `tests/data/record_pre_layout.py` wrote them with that version: a collision case, and the MuJoCo state
 hash every 500 steps of a closed-loop lead cycle against the weak, IL and RL followers. Any change to the
-physics, the controller, the followers' inference or the seeding shows here as a different hash."""
+physics, the controller, the followers' inference or the seeding shows here as a different hash. The
+trajectories run on the physics they were recorded with (LEGACY_PHYSICS: 5 ms, locking brakes), which
+stays a task option."""
 
 import json
 from pathlib import Path
@@ -12,6 +14,7 @@ import pytest
 
 from mjarl import suite
 from mjarl.episodes.arena import Arena
+from mjarl.sim.spec import LEGACY_PHYSICS, PHYSICS
 from mjarl.testing.cases import Case, replay, state_hash
 
 DATA = Path(__file__).parent / "data"
@@ -28,7 +31,7 @@ def test_a_case_recorded_before_the_layout_replays_bit_for_bit():
 def test_trajectories_recorded_before_the_layout_are_reproduced(follower):
     recorded = json.loads((DATA / "trajectories_pre_layout.json").read_text())
     expected = recorded["followers"][follower]
-    spec = suite.get_spec("highway", "attack_12_35", follower=follower)
+    spec = suite.get_spec("highway", "attack_12_35", follower=follower, **PHYSICS[LEGACY_PHYSICS])
     arena = Arena(spec, 1, seed=recorded["seed"])
     obs = arena.reset()
     phase, hold, hashes = "up", 0, []

@@ -11,6 +11,7 @@ from mjarl import suite
 from mjarl.agents import controllers
 from mjarl.envs.gym_env import env_id
 from mjarl.episodes.arena import Arena
+from mjarl.sim.spec import DEFAULT_PHYSICS, PHYSICS
 
 OBS_KEYS = ["v_f", "a_f", "v_rel", "t_h", "x_rel", "v_lead", "a_lead", "friction", "collision"]
 
@@ -34,7 +35,9 @@ def test_task_specs_and_finite_values(domain, task):
         ts = env.step(_wiggle(k))
         assert all(np.all(np.isfinite(v)) for v in ts.observation.values())
         assert np.isfinite(ts.reward)
-    assert env.physics.timestep() == spec.physics_timestep_s == 0.005
+    default = PHYSICS[DEFAULT_PHYSICS]
+    assert env.physics.timestep() == spec.physics_timestep_s == default["physics_timestep_s"]
+    assert spec.brakes == default["brakes"], "tasks/highway.toml's default physics is the named default"
     assert env.control_timestep() == pytest.approx(0.04)
 
 

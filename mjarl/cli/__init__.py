@@ -15,6 +15,7 @@ import numpy as np
 from mjarl import files
 from mjarl.cli import options
 from mjarl.errors import MjarlError
+from mjarl.sim.spec import DEFAULT_PHYSICS, LEGACY_PHYSICS, PHYSICS
 from mjarl.version import __version__
 
 
@@ -142,7 +143,7 @@ def _cmd_drive_test(args) -> int:
         raise MjarlError(f"--hours must be a positive number, got {args.hours}")
     options.confirm_duration(args.hours, args.yes, f"--hours {args.hours:g}")
     result = drive_test.run(args.follower, args.hours, seed=args.seed, worlds=args.worlds,
-                            progress=not args.quiet)
+                            progress=not args.quiet, physics=args.physics)
     print(result.table())
     return 0
 
@@ -353,7 +354,7 @@ def _cmd_campaign(args) -> int:
             raise MjarlError(f"--lead-speeds takes ranges like 17-30, got {args.lead_speeds}") from exc
     overrides = {k: v for k, v in (("episodes", args.episodes), ("seeds", args.seeds), ("followers", args.followers),
                                    ("lead_speeds_mps", speeds), ("actor_lr", args.actor_lr),
-                                   ("adversaries", args.adversaries),
+                                   ("adversaries", args.adversaries), ("physics", args.physics),
                                    ("worlds", args.worlds)) if v is not None}
     if overrides:
         config = dataclasses.replace(config, **overrides)
@@ -391,7 +392,7 @@ def _cmd_power(args) -> int:
     speeds = _speed_ranges(args.lead_speeds) if args.lead_speeds else None
     overrides = {k: v for k, v in (("methods", args.methods), ("followers", args.followers), ("seeds", args.seeds),
                                    ("episodes", args.episodes), ("episode_s", args.episode_seconds),
-                                   ("lead_speeds_mps", speeds)) if v is not None}
+                                   ("lead_speeds_mps", speeds), ("physics", args.physics)) if v is not None}
     if overrides:
         config = dataclasses.replace(config, **overrides)
     if not args.report_only:
@@ -445,6 +446,12 @@ def _add_pack(p: argparse.ArgumentParser) -> None:
                         "Run folders are the same either way and resume either way")
 
 
+def _add_physics(p: argparse.ArgumentParser, default: str | None = DEFAULT_PHYSICS) -> None:
+    p.add_argument("--physics", choices=list(PHYSICS), default=default,
+                   help=f"physics setting (default {DEFAULT_PHYSICS}: anti-lock brakes, 40 ms steps; "
+                        f"{LEGACY_PHYSICS}: locking brakes at 5 ms, as every run before mjarl 0.3)")
+
+
 def _add_yes(p: argparse.ArgumentParser) -> None:
     p.add_argument("--yes", action="store_true",
                    help=f"run even if the estimate exceeds {options.LONG_RUN_HOURS:g} hours of wall-clock time")
@@ -482,6 +489,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=options.default_arg(drive_test.run, "seed"))
     worlds = options.default_arg(drive_test.run, "worlds")
     p.add_argument("--worlds", type=int, default=worlds, help=f"worlds stepped together (default: {worlds})")
+    _add_physics(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_yes(p)
     p.set_defaults(func=_cmd_drive_test)
@@ -508,6 +516,7 @@ def build_parser() -> argparse.ArgumentParser:
     options.add(p, AttackConfig, "stop_at_first_collision")
     options.add(p, AttackConfig, "checkpoint_every")
     options.add(p, AttackConfig, "actor_lr")
+    _add_physics(p)
     p.add_argument("--rerun", action="store_true", help="write DIR/rerun/episode_N.rrd for every collision episode")
     p.add_argument("--rerun-every", type=int, default=0, metavar="K", help="with --rerun, also every K-th episode")
     p.add_argument("--out", required=True, help="run folder; rerunning with it resumes")
@@ -572,6 +581,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--adversaries", nargs="+", metavar="METHOD",
                    help="override the attack methods, one run of each per cell (`mjarl adversaries`)")
     p.add_argument("--worlds", type=int, help="parallel episodes inside one run (default: 16)")
+    _add_physics(p, default=None)
     p.add_argument("--jobs", type=int, help="parallel workers (default: CPU count)")
     p.add_argument("--ray", metavar="ADDRESS", help="run on Ray: 'local' starts a local instance, or an address")
     _add_pack(p)
@@ -594,6 +604,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, help="parallel workers (default: CPU count)")
     p.add_argument("--ray", metavar="ADDRESS", help="run on Ray: 'local' starts a local instance, or an address")
     _add_pack(p)
+    _add_physics(p, default=None)
     p.add_argument("--report-only", action="store_true", help="write power.md from the runs so far, run nothing")
     p.add_argument("--quiet", action="store_true")
     _add_yes(p)

@@ -30,6 +30,7 @@ import torch
 
 from mjarl.errors import ConfigError
 from mjarl.sim.core import WorldBatch
+from mjarl.sim.spec import LEGACY_PHYSICS
 from mjarl.sim.vehicle import UD_ACCEL_CMD, load_highway
 
 FOLLOWER = "il"
@@ -207,9 +208,10 @@ def _rss_mib() -> float:
 def grid(learners: int = 16, worlds: int = 16, seconds: float = 20.0, adversary: str = "paper"):
     """`mjarl bench --grid`: the grid's real workload (`learners` attack runs of `worlds` worlds each, the
     `paper` adversary by default, followers il and rl in turn, the paper's four ranges in turn) in two
-    configurations, measured in interleaved rounds on one core: every run alone on a Batch of its own at
-    5 ms (how campaigns ran before packing), and the runs packed into one Batch at the task's default
-    physics timestep. Yields the table's lines, ending with the ratio."""
+    configurations, measured in interleaved rounds on one core: every run alone on a Batch of its own with
+    the legacy physics (5 ms, locking brakes: how campaigns ran before mjarl 0.3), and the runs packed
+    into one Batch with the default physics (40 ms, anti-lock brakes). Yields the table's lines, ending
+    with the ratio."""
     from mjarl.experiments.campaign import PAPER_SPEED_RANGES
     from mjarl.testing.attack import AttackConfig, AttackRun
     from mjarl.testing.packing import MAX_PACK, AttackPack
@@ -221,12 +223,13 @@ def grid(learners: int = 16, worlds: int = 16, seconds: float = 20.0, adversary:
     configs = [AttackConfig(follower=("il", "rl")[i % 2], lead_speed_mps=PAPER_SPEED_RANGES[(i // 2) % 4], seed=i,
                             episodes=10**9, worlds=worlds, checkpoint_every=10**9, adversary=adversary)
                for i in range(learners)]
+    legacy = [dataclasses.replace(c, physics=LEGACY_PHYSICS) for c in configs]
     yield (f"mjarl bench --grid: {os.cpu_count()} cores, mujoco {mujoco.__version__}, {learners} `{adversary}` runs "
            f"of {worlds} worlds, episodes of {spec.episode_s:g} s, one core; interleaved rounds, ~{seconds:g} s")
     with tempfile.TemporaryDirectory() as tmp:
         memory = {}
         before = _rss_mib()
-        alone = [AttackRun(c, f"{tmp}/alone_{i}") for i, c in enumerate(configs)]
+        alone = [AttackRun(c, f"{tmp}/alone_{i}") for i, c in enumerate(legacy)]
         memory["alone"] = _rss_mib() - before
         before = _rss_mib()
         packed = AttackPack([(c, f"{tmp}/packed_{i}") for i, c in enumerate(configs)])
@@ -254,8 +257,8 @@ def grid(learners: int = 16, worlds: int = 16, seconds: float = 20.0, adversary:
             one_round(count=True)
     per_hour = {k: steps[k] / spent[k] * 3600 / spec.episode_steps for k in steps}
     yield f"{'configuration':<44} {'episodes/core-hour':>19} {'world-steps/s':>14} {'memory MiB':>11}"
-    labels = {"alone": f"one learner per Batch, {timesteps['alone'] * 1000:g} ms physics",
-              "packed": f"{learners} learners packed, {timesteps['packed'] * 1000:g} ms physics"}
+    labels = {"alone": f"one learner per Batch, {alone[0].spec.brakes} {timesteps['alone'] * 1000:g} ms",
+              "packed": f"{learners} learners packed, {packed.runs[0].spec.brakes} {timesteps['packed'] * 1000:g} ms"}
     for key in ("alone", "packed"):
         yield (f"{labels[key]:<44} {per_hour[key]:>19,.0f} {steps[key] / spent[key]:>14,.0f} {memory[key]:>11,.0f}")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 from mjarl import files
 from mjarl.agents.followers import file_name
 from mjarl.errors import ConfigError
+from mjarl.sim.spec import DEFAULT_PHYSICS, LEGACY_PHYSICS
 
 if TYPE_CHECKING:
     from mjarl.testing.attack import StopSignals
@@ -50,6 +51,8 @@ class CampaignConfig:
     """Attack methods, one run per method and cell (`mjarl adversaries` lists them)."""
     stop_at_first_collision: bool = False
     """End each run at its first collision (time-to-first-collision studies such as `mjarl power`)."""
+    physics: str = DEFAULT_PHYSICS
+    """The runs' physics setting (`mjarl.sim.spec.PHYSICS`); a card without it ran with LEGACY_PHYSICS."""
 
     def __post_init__(self):
         object.__setattr__(self, "followers", tuple(self.followers))
@@ -66,7 +69,7 @@ class CampaignConfig:
 
         return [AttackConfig(follower=f, lead_speed_mps=v, episodes=self.episodes, seed=s, worlds=self.worlds,
                              episode_s=self.episode_s, actor_lr=self.actor_lr, adversary=a,
-                             stop_at_first_collision=self.stop_at_first_collision)
+                             stop_at_first_collision=self.stop_at_first_collision, physics=self.physics)
                 for f in self.followers for v in self.lead_speeds_mps for a in self.adversaries for s in self.seeds]
 
     def card(self) -> dict:
@@ -76,6 +79,8 @@ class CampaignConfig:
             fields.pop("adversaries")
         if not self.stop_at_first_collision:
             fields.pop("stop_at_first_collision")
+        if self.physics == LEGACY_PHYSICS:
+            fields.pop("physics")
         return fields
 
 

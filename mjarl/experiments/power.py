@@ -25,6 +25,7 @@ import numpy as np
 from mjarl import files
 from mjarl.experiments import report
 from mjarl.experiments.campaign import PAPER_SPEED_RANGES, CampaignConfig, check_jobs, run_campaign
+from mjarl.sim.spec import DEFAULT_PHYSICS, LEGACY_PHYSICS
 
 if TYPE_CHECKING:
     from mjarl.testing.attack import StopSignals
@@ -53,12 +54,21 @@ class PowerConfig:
     """Episode length, s."""
     worlds: int = 16
     """Parallel episodes inside one run."""
+    physics: str = DEFAULT_PHYSICS
+    """The runs' physics setting (`mjarl.sim.spec.PHYSICS`); a card without it ran with LEGACY_PHYSICS."""
 
     def __post_init__(self) -> None:
         for name in ("methods", "followers", "seeds"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         object.__setattr__(self, "lead_speeds_mps", tuple(tuple(float(v) for v in r) for r in self.lead_speeds_mps))
         self.campaign()  # validates everything the runs will be given
+
+    def card(self) -> dict:
+        """The benchmark folder's card (without "physics" for the legacy physics, as cards were before)."""
+        fields = dataclasses.asdict(self)
+        if self.physics == LEGACY_PHYSICS:
+            fields.pop("physics")
+        return fields
 
     def campaign(self) -> CampaignConfig:
         """The grid of runs, as a campaign ending each run at its first collision."""
@@ -69,6 +79,7 @@ class PowerConfig:
             episodes=self.episodes,
             worlds=self.worlds,
             episode_s=self.episode_s,
+            physics=self.physics,
             adversaries=self.methods,
             stop_at_first_collision=True,
         )
@@ -278,7 +289,7 @@ def run_power(
     out = Path(out)
     check_jobs(jobs)
     _lock = files.FolderLock(out)  # one writer per folder, until this returns
-    files.claim(out, dataclasses.asdict(config), name="power_config.json")
+    files.claim(out, config.card(), name="power_config.json")
     files.atomic_write_text(out / COMMAND_FILE, command + "\n")
     run_campaign(config.campaign(), out / "runs", jobs=jobs, ray_address=ray_address, progress=progress, stop=stop,
                  pack=pack)

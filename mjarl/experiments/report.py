@@ -16,6 +16,7 @@ import numpy as np
 
 from mjarl import files
 from mjarl.agents.followers import file_name
+from mjarl.sim.spec import LEGACY_PHYSICS
 
 PAPER_TABLE_II = {
     "il": {(17, 30): 486.6, (12, 35): 644.0, (12, 30): 799.6, (17, 35): 315.2},
@@ -146,8 +147,9 @@ def tables(cells: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def drive_tests(out: Path, followers: list[str], hours: float) -> str:
-    """Table IV for each follower (cached in out/drive_test_<follower>.json), beside the paper's."""
+def drive_tests(out: Path, followers: list[str], hours: float, physics: str = LEGACY_PHYSICS) -> str:
+    """Table IV for each follower (cached in out/drive_test_<follower>.json), beside the paper's, with the
+    campaign's physics setting."""
     import dataclasses
 
     from mjarl.testing import drive_test
@@ -168,10 +170,12 @@ def drive_tests(out: Path, followers: list[str], hours: float) -> str:
     results = {}
     for f in followers:
         cache = Path(out) / f"drive_test_{file_name(f)}.json"
-        if cache.exists() and json.loads(cache.read_text()).get("simulated_hours", 0) >= hours - 1e-9:
-            results[f] = json.loads(cache.read_text())
+        cached = json.loads(cache.read_text()) if cache.exists() else {}
+        if (cached.get("simulated_hours", 0) >= hours - 1e-9
+                and cached.get("physics", LEGACY_PHYSICS) == physics):
+            results[f] = cached
         else:
-            results[f] = dataclasses.asdict(drive_test.run(f, hours, progress=False))
+            results[f] = dataclasses.asdict(drive_test.run(f, hours, progress=False, physics=physics))
             files.atomic_write_text(cache, json.dumps(results[f], indent=2) + "\n")
     for m in metrics:
         cells = []
@@ -264,6 +268,11 @@ def mode_traces(result: dict, trust: bool = False) -> list[tuple[str, dict]]:
     return traces
 
 
+def campaign_physics(out: Path) -> str:
+    """The physics setting a campaign folder's runs use (its card has none if they use the legacy one)."""
+    return json.loads((Path(out) / "campaign.json").read_text()).get("physics", LEGACY_PHYSICS)
+
+
 def write_report(out: Path, drive_test_hours: float = 1.0, progress: bool = True, trust: bool = False) -> Path:
     """Write out/report.md and out/figures/*.png; return the report's path. The followers its runs name
     are run (drive tests, case replays) only if built in, or if `trust` (`mjarl report --trust-follower`)."""
@@ -297,7 +306,8 @@ def write_report(out: Path, drive_test_hours: float = 1.0, progress: bool = True
     parts = [
         f"# mjarl campaign report: {out.name}",
         "",
-        f"{len(cells)} runs, {total_eps} episodes, {total_steps * 0.04 / 3600:.1f} simulated hours, "
+        f"{len(cells)} runs, {total_eps} episodes, {total_steps * 0.04 / 3600:.1f} simulated hours "
+        f"(physics {campaign_physics(out)}), "
         f"{collisions} collisions, {failed} episodes ended by a follower failure (NaN or inf output: the "
         f"episode stops, neither a collision nor a full-length episode), {clipped} follower commands clipped "
         "to the task's limits. "
@@ -329,7 +339,7 @@ def write_report(out: Path, drive_test_hours: float = 1.0, progress: bool = True
         "",
         f"![friction]({fric.relative_to(out)})",
         "",
-        drive_tests(out, followers, drive_test_hours),
+        drive_tests(out, followers, drive_test_hours, campaign_physics(out)),
         "",
     ]
     path = out / "report.md"

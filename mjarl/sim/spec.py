@@ -18,6 +18,23 @@ from mjarl.sim import resources
 AGENTS = ("lead", "follower")
 REWARDS = ("inverse_headway", "headway_tracking")
 BRAKES = ("locking", "abs")
+PHYSICS = {
+    "abs_40ms": {"physics_timestep_s": 0.04, "brakes": "abs"},
+    "locking_5ms": {"physics_timestep_s": 0.005, "brakes": "locking"},
+}
+"""Named physics settings a run can select (`--physics`): "abs_40ms", the tasks' default since mjarl 0.3
+(anti-lock brakes, one 40 ms MuJoCo step per control step), and "locking_5ms", the physics of every
+earlier run (locking brakes, 8 steps of 5 ms). Both pass tests/test_physics.py."""
+DEFAULT_PHYSICS = "abs_40ms"
+LEGACY_PHYSICS = "locking_5ms"
+"""What a run folder, campaign or benchmark card without a "physics" entry ran with."""
+
+
+def check_physics(name: object) -> str:
+    """`name` if it names a physics setting, else a SpecError listing them."""
+    if name not in PHYSICS:
+        raise SpecError(f"unknown physics {name!r}; available: {', '.join(PHYSICS)}")
+    return str(name)
 PHYSICS_SPEED_LIMITS_MPS = (0.0, 45.0)
 """Speeds a task may ask for, m/s. tests/test_physics.py checks 300 s of cruising at 35 m/s and full
 braking from 30 m/s; 45 m/s leaves headroom above the drive test's 40 m/s lead."""

@@ -29,7 +29,7 @@ from mjarl.errors import ConfigError
 from mjarl.learn.a2c import A2CConfig
 from mjarl.sim import tasks
 from mjarl.sim.core import check_world_count
-from mjarl.sim.spec import PHYSICS_SPEED_LIMITS_MPS, is_number
+from mjarl.sim.spec import DEFAULT_PHYSICS, LEGACY_PHYSICS, PHYSICS, PHYSICS_SPEED_LIMITS_MPS, check_physics, is_number
 from mjarl.testing import adversaries, checkpoint
 from mjarl.testing.outputs import RunOutputs
 from mjarl.testing.records import COLUMNS, EpisodeRecorder, FinishedEpisode
@@ -112,6 +112,9 @@ class AttackConfig:
     """End the run after the episode of its first collision (for time-to-first-collision studies)."""
     friction: float | None = None
     """A fixed road friction for every episode; None draws it from the paper's 25 values."""
+    physics: str = DEFAULT_PHYSICS
+    """The physics setting (`mjarl.sim.spec.PHYSICS`): anti-lock brakes at 40 ms steps, or the locking
+    brakes at 5 ms of every run before mjarl 0.3 (a folder whose card has no "physics" ran with those)."""
 
     def __post_init__(self):
         try:
@@ -130,6 +133,7 @@ class AttackConfig:
         if not (is_number(self.actor_lr) and 0 < self.actor_lr <= 1):
             raise ConfigError(f"actor_lr must be in (0, 1], got {self.actor_lr!r}")
         adversaries.check_name(self.adversary)
+        check_physics(self.physics)
         if self.friction is not None:
             grid = tasks.get_spec("highway", "attack_17_30").friction_values
             if not (isinstance(self.friction, (int, float)) and min(grid) <= self.friction <= max(grid)):
@@ -147,6 +151,7 @@ class AttackConfig:
             lead_speed_mps=self.lead_speed_mps,
             follower=self.follower,
             episode_s=self.episode_s,
+            **PHYSICS[self.physics],
             **extra,
         )
 
@@ -154,6 +159,8 @@ class AttackConfig:
         """The run folder's config card. A `paper` run's card is the one mjarl 0.1.0 wrote, so that its
         folders resume; other methods name themselves."""
         fields = dataclasses.asdict(self)
+        if self.physics == LEGACY_PHYSICS:  # as every card written before the field was
+            fields.pop("physics")
         if self.adversary == "paper":
             fields.pop("adversary")
             for key in ("stop_at_first_collision", "friction"):  # fields added since, at their defaults

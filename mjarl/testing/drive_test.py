@@ -13,6 +13,7 @@ from mjarl.agents import followers
 from mjarl.episodes.arena import Arena
 from mjarl.errors import ConfigError
 from mjarl.sim import tasks
+from mjarl.sim.spec import DEFAULT_PHYSICS, LEGACY_PHYSICS, PHYSICS, check_physics
 
 TASK = ("highway", "drive_test")
 
@@ -34,6 +35,7 @@ class DriveTestResult:
     mean_relative_speed_mps: float
     min_headway_s: float
     mean_headway_s: float
+    physics: str = LEGACY_PHYSICS  # results saved before the field ran with the legacy physics
 
     def table(self) -> str:
         """The metrics as the paper's Table IV lays them out."""
@@ -54,15 +56,17 @@ class DriveTestResult:
 
 
 # Over 60 lines: one loop accumulating the Table IV sums; split, it would pass ten running totals around.
-def run(follower: str, hours: float, seed: int = 0, worlds: int = 64, progress: bool = True) -> DriveTestResult:
-    """Drive `follower` for `hours` simulated hours in total (rounded up to whole batched steps)."""
+def run(follower: str, hours: float, seed: int = 0, worlds: int = 64, progress: bool = True,
+        physics: str = DEFAULT_PHYSICS) -> DriveTestResult:
+    """Drive `follower` for `hours` simulated hours in total (rounded up to whole batched steps), with the
+    physics setting `physics` (`mjarl.sim.spec.PHYSICS`)."""
     from tqdm import tqdm
 
     if not (isinstance(hours, (int, float)) and math.isfinite(hours) and hours > 0):
         raise ConfigError(f"hours must be a positive number, got {hours!r}")
     if not (isinstance(worlds, int) and worlds > 0):
         raise ConfigError(f"worlds must be a positive integer, got {worlds!r}")
-    spec = tasks.get_spec(*TASK)
+    spec = tasks.get_spec(*TASK, **PHYSICS[check_physics(physics)])
     arena = Arena(spec, worlds, seed=seed)
     driver = followers.load(follower)
     rngs = [np.random.default_rng([seed, w, 2]) for w in range(worlds)]
@@ -104,6 +108,7 @@ def run(follower: str, hours: float, seed: int = 0, worlds: int = 64, progress: 
     bar.close()
     n = batched_steps * worlds
     return DriveTestResult(
+        physics=physics,
         follower=driver.name,
         seed=seed,
         worlds=worlds,
