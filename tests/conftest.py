@@ -7,11 +7,13 @@ import pytest
 
 from mjarl import suite
 from mjarl.sim.core import EpisodeStart, WorldBatch
+from mjarl.sim.spec import PHYSICS
 
-# Every physics setting (timestep, brakes) a task selects, and the anti-lock brakes at the longest step,
-# which TaskSpec.brakes offers: the physics tests run on each.
+# Every physics setting (timestep, brakes) a task selects or a run can ask for (mjarl.sim.spec.PHYSICS):
+# the physics tests run on each.
 PHYSICS_SETTINGS = sorted({(suite.get_spec(d, t).physics_timestep_s, suite.get_spec(d, t).brakes)
-                           for d, t in suite.ALL_TASKS} | {(0.04, "abs")})
+                           for d, t in suite.ALL_TASKS}
+                          | {(p["physics_timestep_s"], p["brakes"]) for p in PHYSICS.values()})
 
 
 @pytest.fixture(scope="session", params=PHYSICS_SETTINGS, ids=lambda p: f"physics_{p[0] * 1000:g}ms_{p[1]}")

@@ -236,9 +236,14 @@ def grid(learners: int = 16, worlds: int = 16, seconds: float = 20.0, adversary:
         memory["packed"] = _rss_mib() - before
         steps = {"alone": 0, "packed": 0}
         spent = {"alone": 0.0, "packed": 0.0}
+        physics = {"alone": 0.0, "packed": 0.0}  # of `spent`, the time inside Batch.step
+        counting = [False]
+        for key, batch in [*(("alone", run.arena.worlds.batch) for run in alone), ("packed", packed.arenas.physics.batch)]:
+            batch.step = _timed(batch.step, physics, key, counting)
         timesteps = {"alone": alone[0].spec.physics_timestep_s, "packed": packed.runs[0].spec.physics_timestep_s}
 
         def one_round(count: bool) -> None:
+            counting[0] = count
             t = time.perf_counter()
             for run in alone:
                 run.collect()
@@ -256,13 +261,29 @@ def grid(learners: int = 16, worlds: int = 16, seconds: float = 20.0, adversary:
         while time.perf_counter() - start < seconds:
             one_round(count=True)
     per_hour = {k: steps[k] / spent[k] * 3600 / spec.episode_steps for k in steps}
-    yield f"{'configuration':<44} {'episodes/core-hour':>19} {'world-steps/s':>14} {'memory MiB':>11}"
+    yield (f"{'configuration':<44} {'episodes/core-hour':>19} {'world-steps/s':>14} {'physics share':>14} "
+           f"{'overhead us/learner-step':>25} {'RSS added MiB':>14}")
     labels = {"alone": f"one learner per Batch, {alone[0].spec.brakes} {timesteps['alone'] * 1000:g} ms",
               "packed": f"{learners} learners packed, {packed.runs[0].spec.brakes} {timesteps['packed'] * 1000:g} ms"}
     for key in ("alone", "packed"):
-        yield (f"{labels[key]:<44} {per_hour[key]:>19,.0f} {steps[key] / spent[key]:>14,.0f} {memory[key]:>11,.0f}")
+        learner_steps = steps[key] / worlds  # control steps summed over learners
+        overhead_us = (spent[key] - physics[key]) / learner_steps * 1e6
+        yield (f"{labels[key]:<44} {per_hour[key]:>19,.0f} {steps[key] / spent[key]:>14,.0f} "
+               f"{physics[key] / spent[key]:>14.2f} {overhead_us:>25,.0f} {memory[key]:>14,.0f}")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     yield f"ratio packed / alone: {per_hour['packed'] / per_hour['alone']:.2f}   (peak memory {peak:,.0f} MiB)"
+
+
+def _timed(step, seconds: dict, key: str, counting: list):
+    """`step` (a Batch's), adding its wall time to seconds[key] while counting[0]."""
+
+    def timed(*args, **kwargs):
+        t = time.perf_counter()
+        step(*args, **kwargs)
+        if counting[0]:
+            seconds[key] += time.perf_counter() - t
+
+    return timed
 
 
 def _collect_steps(run) -> int:
