@@ -1,6 +1,7 @@
 """`mjarl bench` measures every layer on the physics workload of the attack run it records."""
 
 import numpy as np
+import pytest
 
 from mjarl.episodes.arena import Arena
 from mjarl.experiments import bench
@@ -38,3 +39,19 @@ def test_bench_refuses_bad_world_counts(capsys):
 
     assert main(["bench", "--worlds", "0"]) == 2
     assert "positive integers" in capsys.readouterr().err
+
+
+def test_bench_grid_prints_both_configurations_and_their_ratio(capsys):
+    """`mjarl bench --grid`: alone at the legacy physics, packed at both, the split of the gain and the
+    ratio, from measured rates (no threshold: the machine is shared)."""
+    from mjarl.cli import main
+
+    assert main(["bench", "--grid", "--learners", "2", "--seconds", "0.1"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    rows = {line.split("  ")[0]: line for line in out if "Batch" in line or "packed," in line}
+    assert set(rows) == {"one learner per Batch, locking 5 ms", "2 packed, locking 5 ms", "2 packed, abs 40 ms"}
+    ratio = float(out[-1].split(":")[1].split()[0])
+    rates = [float(rows[k].split()[-5].replace(",", "")) for k in ("one learner per Batch, locking 5 ms",
+                                                                    "2 packed, abs 40 ms")]
+    assert ratio == pytest.approx(rates[1] / rates[0], rel=0.01)
+    assert main(["bench", "--grid", "--learners", "17"]) == 2

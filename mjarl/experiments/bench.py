@@ -210,8 +210,9 @@ def grid(learners: int = 16, worlds: int = 16, seconds: float = 20.0, adversary:
     `paper` adversary by default, followers il and rl in turn, the paper's four ranges in turn) in two
     configurations, measured in interleaved rounds on one core: every run alone on a Batch of its own with
     the legacy physics (5 ms, locking brakes: how campaigns ran before mjarl 0.3), and the runs packed
-    into one Batch with the default physics (40 ms, anti-lock brakes). Yields the table's lines, ending
-    with the ratio."""
+    into one Batch with the default physics (40 ms, anti-lock brakes); between them, the runs packed with
+    the legacy physics, which splits the gain into packing's and the physics'. Yields the table's lines,
+    ending with the ratio."""
     from mjarl.experiments.campaign import PAPER_SPEED_RANGES
     from mjarl.testing.attack import AttackConfig, AttackRun
     from mjarl.testing.packing import MAX_PACK, AttackPack
@@ -226,51 +227,54 @@ def grid(learners: int = 16, worlds: int = 16, seconds: float = 20.0, adversary:
     legacy = [dataclasses.replace(c, physics=LEGACY_PHYSICS) for c in configs]
     yield (f"mjarl bench --grid: {os.cpu_count()} cores, mujoco {mujoco.__version__}, {learners} `{adversary}` runs "
            f"of {worlds} worlds, episodes of {spec.episode_s:g} s, one core; interleaved rounds, ~{seconds:g} s")
+    keys = ("alone", "packed_legacy", "packed")
     with tempfile.TemporaryDirectory() as tmp:
-        memory = {}
-        before = _rss_mib()
-        alone = [AttackRun(c, f"{tmp}/alone_{i}") for i, c in enumerate(legacy)]
-        memory["alone"] = _rss_mib() - before
-        before = _rss_mib()
-        packed = AttackPack([(c, f"{tmp}/packed_{i}") for i, c in enumerate(configs)])
-        memory["packed"] = _rss_mib() - before
-        steps = {"alone": 0, "packed": 0}
-        spent = {"alone": 0.0, "packed": 0.0}
-        physics = {"alone": 0.0, "packed": 0.0}  # of `spent`, the time inside Batch.step
+        memory, runs = {}, {}
+        for key, group in (("alone", legacy), ("packed_legacy", legacy), ("packed", configs)):
+            before = _rss_mib()
+            if key == "alone":
+                runs[key] = [AttackRun(c, f"{tmp}/{key}_{i}") for i, c in enumerate(group)]
+            else:
+                runs[key] = AttackPack([(c, f"{tmp}/{key}_{i}") for i, c in enumerate(group)])
+            memory[key] = _rss_mib() - before
+        steps = dict.fromkeys(keys, 0)
+        spent = dict.fromkeys(keys, 0.0)
+        physics = dict.fromkeys(keys, 0.0)  # of `spent`, the time inside Batch.step
         counting = [False]
-        for key, batch in [*(("alone", run.arena.worlds.batch) for run in alone), ("packed", packed.arenas.physics.batch)]:
+        batches = [("alone", run.arena.worlds.batch) for run in runs["alone"]]
+        batches += [(key, runs[key].arenas.physics.batch) for key in keys[1:]]
+        for key, batch in batches:
             batch.step = _timed(batch.step, physics, key, counting)
-        timesteps = {"alone": alone[0].spec.physics_timestep_s, "packed": packed.runs[0].spec.physics_timestep_s}
+        chunk = learners * worlds * _collect_steps(runs["alone"][0])
 
         def one_round(count: bool) -> None:
             counting[0] = count
-            t = time.perf_counter()
-            for run in alone:
-                run.collect()
-            if count:
-                spent["alone"] += time.perf_counter() - t
-                steps["alone"] += learners * worlds * _collect_steps(alone[0])
-            t = time.perf_counter()
-            packed.collect()
-            if count:
-                spent["packed"] += time.perf_counter() - t
-                steps["packed"] += learners * worlds * _collect_steps(alone[0])
+            for key in keys:
+                t = time.perf_counter()
+                for collect in ([run.collect for run in runs[key]] if key == "alone" else [runs[key].collect]):
+                    collect()
+                if count:
+                    spent[key] += time.perf_counter() - t
+                    steps[key] += chunk
 
         one_round(count=False)  # warm-up
         start = time.perf_counter()
         while time.perf_counter() - start < seconds:
             one_round(count=True)
-    per_hour = {k: steps[k] / spent[k] * 3600 / spec.episode_steps for k in steps}
+        specs = {"alone": runs["alone"][0].spec, **{key: runs[key].runs[0].spec for key in keys[1:]}}
+    per_hour = {k: steps[k] / spent[k] * 3600 / spec.episode_steps for k in keys}
     yield (f"{'configuration':<44} {'episodes/core-hour':>19} {'world-steps/s':>14} {'physics share':>14} "
            f"{'overhead us/learner-step':>25} {'RSS added MiB':>14}")
-    labels = {"alone": f"one learner per Batch, {alone[0].spec.brakes} {timesteps['alone'] * 1000:g} ms",
-              "packed": f"{learners} learners packed, {packed.runs[0].spec.brakes} {timesteps['packed'] * 1000:g} ms"}
-    for key in ("alone", "packed"):
+    for key in keys:
+        physics_name = f"{specs[key].brakes} {specs[key].physics_timestep_s * 1000:g} ms"
+        label = f"one learner per Batch, {physics_name}" if key == "alone" else f"{learners} packed, {physics_name}"
         learner_steps = steps[key] / worlds  # control steps summed over learners
         overhead_us = (spent[key] - physics[key]) / learner_steps * 1e6
-        yield (f"{labels[key]:<44} {per_hour[key]:>19,.0f} {steps[key] / spent[key]:>14,.0f} "
+        yield (f"{label:<44} {per_hour[key]:>19,.0f} {steps[key] / spent[key]:>14,.0f} "
                f"{physics[key] / spent[key]:>14.2f} {overhead_us:>25,.0f} {memory[key]:>14,.0f}")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    yield (f"packing alone: {per_hour['packed_legacy'] / per_hour['alone']:.2f}x; the new physics on top: "
+           f"{per_hour['packed'] / per_hour['packed_legacy']:.2f}x")
     yield f"ratio packed / alone: {per_hour['packed'] / per_hour['alone']:.2f}   (peak memory {peak:,.0f} MiB)"
 
 
