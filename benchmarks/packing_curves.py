@@ -4,6 +4,7 @@ by side: the return and the min headway per episode, in windows of episodes, eac
 spread over the seeds. Writes a markdown table and a PNG.
 
     python benchmarks/packing_curves.py --out runs/packing_curves [--seeds 0 1 2 3 4] [--episodes 320]
+        [--physics abs_40ms|locking_5ms]
 
 The folders resume: rerunning the command continues where it stopped.
 """
@@ -14,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mjarl.sim.spec import DEFAULT_PHYSICS, PHYSICS
 from mjarl.testing.attack import AttackConfig, AttackRun
 from mjarl.testing.packing import AttackPack
 
@@ -40,10 +42,11 @@ def main():
     parser.add_argument("--window", type=int, default=32)
     parser.add_argument("--follower", default="il")
     parser.add_argument("--lead-speeds", type=float, nargs=2, default=[12.0, 35.0])
+    parser.add_argument("--physics", choices=list(PHYSICS), default=DEFAULT_PHYSICS)
     args = parser.parse_args()
     configs = [AttackConfig(follower=args.follower, lead_speed_mps=tuple(args.lead_speeds), seed=s,
                             episodes=args.episodes, episode_s=args.episode_seconds, adversary="paper",
-                            checkpoint_every=50) for s in args.seeds]
+                            checkpoint_every=50, physics=args.physics) for s in args.seeds]
     alone = [args.out / "alone" / f"seed{s}" for s in args.seeds]
     packed = [args.out / "packed" / f"seed{s}" for s in args.seeds]
     for config, folder in zip(configs, alone, strict=True):

@@ -140,5 +140,7 @@ def test_plan_groups_by_kind_and_fills_the_workers():
     assert all(len({(paper + strong)[i].adversary for i in p}) == 1 for p in packs)
     assert [len(p) for p in plan(paper[:3], jobs=2)] == [2, 1]
     assert [len(p) for p in plan(paper[:20], jobs=1)] == [10, 10]
+    assert [len(p) for p in plan(paper + paper[:16], jobs=2)] == [10, 10, 10, 10]  # the paper grid's 40
+    assert [len(p) for p in plan(paper + paper[:16], jobs=64)] == [1] * 40
     with pytest.raises(ConfigError, match="pack size"):
         plan(paper, jobs=1, max_pack=0)

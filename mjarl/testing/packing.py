@@ -53,18 +53,19 @@ def check_packable(configs: list[AttackConfig]) -> None:
 
 def plan(configs: list[AttackConfig], jobs: int, max_pack: int = MAX_PACK) -> list[list[int]]:
     """Indices of `configs` grouped into packs: by kind, in order, each kind split into packs as even as
-    possible, at least `jobs` of them where there are runs enough (so that every worker has a pack) and
-    none above `max_pack`."""
+    possible, none above `max_pack`, and as many as whole rounds of the workers where there are runs
+    enough (every worker gets a pack, and none waits alone for a last one)."""
     if not (isinstance(max_pack, int) and 1 <= max_pack <= MAX_PACK):
         raise ConfigError(f"pack size must be an integer in [1, {MAX_PACK}], got {max_pack!r}")
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(configs):
         key = (pack_kind(c), c.worlds, c.actor_lr if c.adversary == "paper" else None)
         groups.setdefault(key, []).append(i)
-    kinds = len(groups)
+    workers = math.ceil(jobs / len(groups))  # per kind
     packs = []
     for members in groups.values():
-        count = max(math.ceil(len(members) / max_pack), min(len(members), math.ceil(jobs / kinds)))
+        count = max(math.ceil(len(members) / max_pack), min(len(members), workers))
+        count = min(len(members), math.ceil(count / workers) * workers)  # whole rounds of the workers
         size = math.ceil(len(members) / count)
         packs += [members[k:k + size] for k in range(0, len(members), size)]
     return packs
