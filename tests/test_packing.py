@@ -144,3 +144,20 @@ def test_plan_groups_by_kind_and_fills_the_workers():
     assert [len(p) for p in plan(paper + paper[:16], jobs=64)] == [1] * 40
     with pytest.raises(ConfigError, match="pack size"):
         plan(paper, jobs=1, max_pack=0)
+
+
+def test_cases_of_packed_runs_replay_bit_for_bit(tmp_path):
+    """Two crashable zoo followers (docs/zoo.md) attacked by `strong` in one pack: each run finds its
+    collision, and each case replays alone, bit for bit (the packed physics is the physics alone)."""
+    from mjarl.testing.cases import Case, replay
+
+    configs = [AttackConfig(follower=f, lead_speed_mps=(12.0, 35.0), episodes=32, worlds=8, episode_s=120.0, seed=0,
+                            adversary="strong", friction=mu, stop_at_first_collision=True)
+               for f, mu in (("reaction_delay", 0.4), ("acc_iso15622", 1.0))]
+    pack = AttackPack([(c, tmp_path / f"run_{i}") for i, c in enumerate(configs)])
+    assert pack.run(progress=False)
+    for i, run in enumerate(pack.runs):
+        assert run.collisions >= 1, f"{configs[i].follower}: no collision in {run.finished} episodes"
+        case = Case.load(next((tmp_path / f"run_{i}" / "cases").glob("*.json")))
+        result = replay(case, trust=True)
+        assert result.bit_exact and result.collided
