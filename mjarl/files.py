@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import IO, Any
 
 from mjarl.errors import MjarlError
-from mjarl.sim.spec import LEGACY_PHYSICS
 
 
 class RunFolderError(MjarlError):
@@ -192,24 +191,22 @@ def real_folder(path: str | Path) -> Path:
     return path
 
 
-CARD_ABSENT_MEANS = {"physics": LEGACY_PHYSICS}
-"""Card entries added later, and what a card without them ran with (shown when a folder is refused)."""
-
-
-def _differences(held: dict, asked: dict) -> str:
-    """The entries in which two cards differ, as 'key (folder: X, asked: Y)'."""
+def _differences(held: dict, asked: dict, absent_means: dict) -> str:
+    """The entries in which two cards differ, as 'key (folder: X, asked: Y)'; an absent entry shows as
+    what `absent_means` says a card without it ran with."""
     parts = []
     for key in sorted(set(held) | set(asked)):
         if held.get(key, "<absent>") != asked.get(key, "<absent>"):
-            mine = held.get(key, CARD_ABSENT_MEANS.get(key, "<absent>"))
-            parts.append(f"{key} (folder: {mine}, asked: {asked.get(key, CARD_ABSENT_MEANS.get(key, '<absent>'))})")
+            mine, theirs = (c.get(key, absent_means.get(key, "<absent>")) for c in (held, asked))
+            parts.append(f"{key} (folder: {mine}, asked: {theirs})")
     return "; ".join(parts)
 
 
-def claim(out: str | Path, card: dict, name: str = "config.json") -> Path:
+def claim(out: str | Path, card: dict, name: str = "config.json", absent_means: dict | None = None) -> Path:
     """Create `out` for the run described by `card`, or accept it if it already holds that same run.
 
-    Refuses (`RunFolderError`, nothing written) a folder whose card describes another run, and a
+    Refuses (`RunFolderError`, nothing written) a folder whose card describes another run, naming the
+    entries that differ (`absent_means`: what a card without an entry added later ran with), and a
     non-empty folder without a card."""
     out = Path(out)
     path = out / name
@@ -217,7 +214,8 @@ def claim(out: str | Path, card: dict, name: str = "config.json") -> Path:
     if path.exists():
         held = json.loads(path.read_text())
         if held != card:
-            raise RunFolderError(f"{out} holds another run ({path} differs in {_differences(held, card)}); "
+            raise RunFolderError(f"{out} holds another run ({path} differs in "
+                                 f"{_differences(held, card, absent_means or {})}); "
                                  "refusing to mix runs: use a new folder, or ask for the run it holds")
     elif out.exists() and any(p not in (tmp_path_for(path), out / LOCK_NAME) for p in out.iterdir()):
         # a killed claim's tmp and the folder's lock are no run

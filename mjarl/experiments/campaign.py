@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 from mjarl import files
 from mjarl.agents.followers import file_name
 from mjarl.errors import ConfigError
-from mjarl.sim.spec import DEFAULT_PHYSICS, LEGACY_PHYSICS
+from mjarl.sim.spec import CARD_ABSENT_MEANS, DEFAULT_PHYSICS, LEGACY_PHYSICS
 
 if TYPE_CHECKING:
     from mjarl.testing.attack import StopSignals
@@ -250,7 +250,7 @@ def run_campaign(config: CampaignConfig, out: Path, jobs: int | None = None, ray
     resume from their last periodic checkpoint, as after a kill."""
     check_jobs(jobs)
     _lock = files.FolderLock(out)  # one writer per folder, until this returns
-    out = files.claim(out, config.card(), name="campaign.json")
+    out = files.claim(out, config.card(), name="campaign.json", absent_means=CARD_ABSENT_MEANS)
     from mjarl.testing.packing import MAX_PACK, plan
 
     configs = config.cells()

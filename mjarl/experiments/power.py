@@ -25,7 +25,7 @@ import numpy as np
 from mjarl import files
 from mjarl.experiments import report
 from mjarl.experiments.campaign import PAPER_SPEED_RANGES, CampaignConfig, check_jobs, run_campaign
-from mjarl.sim.spec import DEFAULT_PHYSICS, LEGACY_PHYSICS
+from mjarl.sim.spec import CARD_ABSENT_MEANS, DEFAULT_PHYSICS, LEGACY_PHYSICS
 
 if TYPE_CHECKING:
     from mjarl.testing.attack import StopSignals
@@ -289,7 +289,7 @@ def run_power(
     out = Path(out)
     check_jobs(jobs)
     _lock = files.FolderLock(out)  # one writer per folder, until this returns
-    files.claim(out, config.card(), name="power_config.json")
+    files.claim(out, config.card(), name="power_config.json", absent_means=CARD_ABSENT_MEANS)
     files.atomic_write_text(out / COMMAND_FILE, command + "\n")
     run_campaign(config.campaign(), out / "runs", jobs=jobs, ray_address=ray_address, progress=progress, stop=stop,
                  pack=pack)

@@ -29,7 +29,15 @@ from mjarl.errors import ConfigError
 from mjarl.learn.a2c import A2CConfig
 from mjarl.sim import tasks
 from mjarl.sim.core import check_world_count
-from mjarl.sim.spec import DEFAULT_PHYSICS, LEGACY_PHYSICS, PHYSICS, PHYSICS_SPEED_LIMITS_MPS, check_physics, is_number
+from mjarl.sim.spec import (
+    CARD_ABSENT_MEANS,
+    DEFAULT_PHYSICS,
+    LEGACY_PHYSICS,
+    PHYSICS,
+    PHYSICS_SPEED_LIMITS_MPS,
+    check_physics,
+    is_number,
+)
 from mjarl.testing import adversaries, checkpoint
 from mjarl.testing.outputs import RunOutputs
 from mjarl.testing.records import COLUMNS, EpisodeRecorder, FinishedEpisode
@@ -201,7 +209,7 @@ class AttackRun:
         self.follower_name = self.recorder.follower_name
         self.lock = files.FolderLock(self.out)  # one writer per folder, held while this run lives
         checkpoint.refuse_0_1_folder_for_another_method(self.out, config.adversary)
-        files.claim(self.out, config.card(a2c))
+        files.claim(self.out, config.card(a2c), absent_means=CARD_ABSENT_MEANS)
         self.outputs = RunOutputs(self.out)
         self.finished = self.updates = self.collisions = 0
         self.first_collision: int | None = None
