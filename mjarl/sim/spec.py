@@ -122,14 +122,16 @@ class TaskSpec:
     benchmarks/physics_settings.py: with locking brakes, 5 ms keeps full braking within 3 % of
     min(6, mu g) even with locked, skidding wheels; at 8 to 40 ms a skidding car bounces on its tyre
     contacts and brakes 7 to 14 % short of mu g at mu <= 0.55 (exact while the tyres grip). With
-    brakes = "abs" no tyre skids and 40 ms (one physics step per control step, about 8x cheaper physics
-    than 5 ms) passes tests/test_physics.py, which runs on every (timestep, brakes) a task selects and on
-    40 ms with anti-lock brakes."""
+    brakes = "abs" no tyre skids and 40 ms (one physics step per control step, about 5-8x cheaper physics
+    than 5 ms) passes tests/test_physics.py, which runs on every (timestep, brakes) a task selects or
+    PHYSICS names. The shipped tasks use 40 ms with "abs" (tasks/highway.toml); this field's default is
+    the older setting's, so that a spec recorded before 0.3 (a case file) loads as it ran."""
     episode_s: float = 300.0
     """Episode length, s, unless a collision ends it first."""
     brakes: str = "locking"
     """"locking": brake torque as asked, so a wheel locks and its tyre skids at mu g once the request
-    exceeds the grip (the shipped physics, right at 5 ms steps only). "abs": anti-lock brakes hold each
+    exceeds the grip (the physics of every run before mjarl 0.3, right at 5 ms steps only; the default
+    here, so that specs recorded without this field load as they ran). "abs": anti-lock brakes hold each
     tyre just below its adhesion limit (mjarl.sim.vehicle.apply_controller), so no tyre ever skids; this
     keeps braking within 2.5 % of min(request, mu g) at 10, 20 and 40 ms physics steps, which pass
     tests/test_physics.py (benchmarks/physics_settings.py --brakes abs)."""
