@@ -191,15 +191,18 @@ def real_folder(path: str | Path) -> Path:
     return path
 
 
-def _differences(held: dict, asked: dict, absent_means: dict) -> str:
-    """The entries in which two cards differ, as 'key (folder: X, asked: Y)'; an absent entry shows as
-    what `absent_means` says a card without it ran with."""
-    parts = []
+def _differences(held: dict, asked: dict, absent_means: dict) -> tuple[str, list[str]]:
+    """The entries in which two cards differ, as 'key (folder: X, asked: Y)', and the command-line options
+    that ask for the folder's values where they are single words or numbers ('--key X'); an absent entry
+    counts as what `absent_means` says a card without it ran with."""
+    parts, options = [], []
     for key in sorted(set(held) | set(asked)):
         if held.get(key, "<absent>") != asked.get(key, "<absent>"):
             mine, theirs = (c.get(key, absent_means.get(key, "<absent>")) for c in (held, asked))
             parts.append(f"{key} (folder: {mine}, asked: {theirs})")
-    return "; ".join(parts)
+            if isinstance(mine, (str, int, float)) and not isinstance(mine, bool) and " " not in str(mine):
+                options.append(f"--{key.replace('_', '-')} {mine}")
+    return "; ".join(parts), options
 
 
 def claim(out: str | Path, card: dict, name: str = "config.json", absent_means: dict | None = None) -> Path:
@@ -214,9 +217,10 @@ def claim(out: str | Path, card: dict, name: str = "config.json", absent_means: 
     if path.exists():
         held = json.loads(path.read_text())
         if held != card:
-            raise RunFolderError(f"{out} holds another run ({path} differs in "
-                                 f"{_differences(held, card, absent_means or {})}); "
-                                 "refusing to mix runs: use a new folder, or ask for the run it holds")
+            differences, options = _differences(held, card, absent_means or {})
+            ask = f" (perhaps {' '.join(options)})" if options else ""
+            raise RunFolderError(f"{out} holds another run ({path} differs in {differences}); refusing to mix "
+                                 f"runs: use a new folder, or ask for the run it holds{ask}")
     elif out.exists() and any(p not in (tmp_path_for(path), out / LOCK_NAME) for p in out.iterdir()):
         # a killed claim's tmp and the folder's lock are no run
         raise RunFolderError(f"{out} is not empty and holds no run ({name} is missing): use a new folder")
