@@ -226,8 +226,7 @@ class Arena:
 
     def step(self, agent_accel_mps2) -> Step:
         """Advance every world one control step; the agent's car gets `agent_accel_mps2`, shape (N,)."""
-        if self.worlds.packed:
-            self.worlds.batch.step()  # raises before anything is applied: a pack steps its arenas
+        self.worlds.check_alone()  # before anything is applied or the driver advances
         self.begin_step(agent_accel_mps2)
         self.worlds.batch.step(nstep=self.spec.substeps)
         return self.end_step(self.worlds.observe())

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 from mjarl import files
 from mjarl.agents.followers import file_name
 from mjarl.errors import ConfigError
-from mjarl.sim.spec import CARD_ABSENT_MEANS, DEFAULT_PHYSICS, LEGACY_PHYSICS
+from mjarl.sim.spec import CARD_ABSENT_MEANS, DEFAULT_PHYSICS, card_fields
 
 if TYPE_CHECKING:
     from mjarl.testing.attack import StopSignals
@@ -79,9 +79,7 @@ class CampaignConfig:
             fields.pop("adversaries")
         if not self.stop_at_first_collision:
             fields.pop("stop_at_first_collision")
-        if self.physics == LEGACY_PHYSICS:
-            fields.pop("physics")
-        return fields
+        return card_fields(fields)
 
 
 PRESETS = {

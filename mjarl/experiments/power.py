@@ -25,7 +25,7 @@ import numpy as np
 from mjarl import files
 from mjarl.experiments import report
 from mjarl.experiments.campaign import PAPER_SPEED_RANGES, CampaignConfig, check_jobs, run_campaign
-from mjarl.sim.spec import CARD_ABSENT_MEANS, DEFAULT_PHYSICS, LEGACY_PHYSICS
+from mjarl.sim.spec import CARD_ABSENT_MEANS, DEFAULT_PHYSICS, card_fields
 
 if TYPE_CHECKING:
     from mjarl.testing.attack import StopSignals
@@ -65,10 +65,7 @@ class PowerConfig:
 
     def card(self) -> dict:
         """The benchmark folder's card (without "physics" for the legacy physics, as cards were before)."""
-        fields = dataclasses.asdict(self)
-        if self.physics == LEGACY_PHYSICS:
-            fields.pop("physics")
-        return fields
+        return card_fields(dataclasses.asdict(self))
 
     def campaign(self) -> CampaignConfig:
         """The grid of runs, as a campaign ending each run at its first collision."""

@@ -16,7 +16,7 @@ import numpy as np
 
 from mjarl import files
 from mjarl.agents.followers import file_name
-from mjarl.sim.spec import LEGACY_PHYSICS
+from mjarl.sim.spec import LEGACY_PHYSICS, card_entry
 
 PAPER_TABLE_II = {
     "il": {(17, 30): 486.6, (12, 35): 644.0, (12, 30): 799.6, (17, 35): 315.2},
@@ -172,7 +172,7 @@ def drive_tests(out: Path, followers: list[str], hours: float, physics: str = LE
         cache = Path(out) / f"drive_test_{file_name(f)}.json"
         cached = json.loads(cache.read_text()) if cache.exists() else {}
         if (cached.get("simulated_hours", 0) >= hours - 1e-9
-                and cached.get("physics", LEGACY_PHYSICS) == physics):
+                and card_entry(cached, "physics") == physics):
             results[f] = cached
         else:
             results[f] = dataclasses.asdict(drive_test.run(f, hours, progress=False, physics=physics))
@@ -270,7 +270,7 @@ def mode_traces(result: dict, trust: bool = False) -> list[tuple[str, dict]]:
 
 def campaign_physics(out: Path) -> str:
     """The physics setting a campaign folder's runs use (its card has none if they use the legacy one)."""
-    return json.loads((Path(out) / "campaign.json").read_text()).get("physics", LEGACY_PHYSICS)
+    return str(card_entry(json.loads((Path(out) / "campaign.json").read_text()), "physics"))
 
 
 def write_report(out: Path, drive_test_hours: float = 1.0, progress: bool = True, trust: bool = False) -> Path:
@@ -280,6 +280,7 @@ def write_report(out: Path, drive_test_hours: float = 1.0, progress: bool = True
 
     out = Path(out)
     cells = load_cells(out)
+    physics = campaign_physics(out)
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
     fig3 = plots.min_headway_over_training(group(cells), figures / "fig3_min_headway.png")
@@ -307,7 +308,7 @@ def write_report(out: Path, drive_test_hours: float = 1.0, progress: bool = True
         f"# mjarl campaign report: {out.name}",
         "",
         f"{len(cells)} runs, {total_eps} episodes, {total_steps * 0.04 / 3600:.1f} simulated hours "
-        f"(physics {campaign_physics(out)}), "
+        f"(physics {physics}), "
         f"{collisions} collisions, {failed} episodes ended by a follower failure (NaN or inf output: the "
         f"episode stops, neither a collision nor a full-length episode), {clipped} follower commands clipped "
         "to the task's limits. "
@@ -339,7 +340,7 @@ def write_report(out: Path, drive_test_hours: float = 1.0, progress: bool = True
         "",
         f"![friction]({fric.relative_to(out)})",
         "",
-        drive_tests(out, followers, drive_test_hours, campaign_physics(out)),
+        drive_tests(out, followers, drive_test_hours, physics),
         "",
     ]
     path = out / "report.md"

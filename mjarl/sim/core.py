@@ -248,6 +248,9 @@ class PackError(MjarlError):
     """Packed worlds used as if they were alone (stepped by themselves)."""
 
 
+PACKED_STEP = "the worlds of a physics pack step together: call PhysicsPack.step"
+
+
 class BatchRows:
     """Rows [start, stop) of a `mujoco.batch.Batch` shared by a `PhysicsPack`, with the part of the Batch
     interface a `WorldBatch` uses: live views of the rows' state, fields and warnings, and reset and
@@ -294,7 +297,7 @@ class BatchRows:
         self.parent.forward(ids=self._ids(ids))
 
     def step(self, ids: ArrayLike | None = None, nstep: int = 1) -> None:
-        raise PackError("the worlds of a physics pack step together: call PhysicsPack.step")
+        raise PackError(PACKED_STEP)
 
     def get_data(self, sim: int, data: mujoco.MjData | None = None) -> mujoco.MjData:
         return self.parent.get_data(self.start + int(sim), data)
@@ -354,15 +357,14 @@ class WorldBatch:
         self.batch.forward(ids=rows)
         return self.observe()
 
-    @property
-    def packed(self) -> bool:
-        """Whether these worlds are rows of a `PhysicsPack` (which steps them)."""
-        return isinstance(self.batch, BatchRows)
+    def check_alone(self) -> None:
+        """Refuse (`PackError`) to step worlds that are rows of a `PhysicsPack`: the pack steps them."""
+        if isinstance(self.batch, BatchRows):
+            raise PackError(PACKED_STEP)
 
     def step(self, lead_accel_mps2: ArrayLike, follower_accel_mps2: ArrayLike) -> Observation:
         """One control step in every world: validate, limit and apply both commands, then substep."""
-        if self.packed:
-            self.batch.step()  # raises: nothing is applied
+        self.check_alone()  # before anything is applied
         self.apply(lead_accel_mps2, follower_accel_mps2)
         self.batch.step(nstep=self.spec.substeps)
         return self.observe()
@@ -425,11 +427,19 @@ class PhysicsPack:
         ]
         self.active = np.ones(len(self.members), dtype=bool)
         """Members whose worlds step; one that has finished its run can be left standing."""
+        self._ids: tuple[bytes, np.ndarray | None] = (b"", None)
+
+    def _active_ids(self) -> np.ndarray | None:
+        """The Batch rows of the active members (None: all rows), recomputed only when `active` changes."""
+        key = self.active.tobytes()
+        if key != self._ids[0]:
+            ids = np.concatenate([np.arange(m.batch.start, m.batch.stop)
+                                  for m, on in zip(self.members, self.active, strict=True) if on])
+            self._ids = (key, None if len(ids) == self.batch.nsim else ids)
+        return self._ids[1]
 
     def step(self) -> list[Observation | None]:
         """One control step of every active member, whose commands `WorldBatch.apply` has set; returns
         each active member's observation (None for the others)."""
-        ids = np.concatenate([np.arange(m.batch.start, m.batch.stop)
-                              for m, on in zip(self.members, self.active, strict=True) if on])
-        self.batch.step(ids=None if len(ids) == self.batch.nsim else ids, nstep=self.spec.substeps)
+        self.batch.step(ids=self._active_ids(), nstep=self.spec.substeps)
         return [m.observe() if on else None for m, on in zip(self.members, self.active, strict=True)]

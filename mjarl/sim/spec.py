@@ -30,7 +30,18 @@ LEGACY_PHYSICS = "locking_5ms"
 """What a run folder, campaign or benchmark card without a "physics" entry ran with."""
 CARD_ABSENT_MEANS = {"physics": LEGACY_PHYSICS}
 """Card entries added later, and what a card without them ran with (`mjarl.files.claim` names them when it
-refuses a folder)."""
+refuses a folder). Cards leave such an entry out when it has that value (`card_fields`), so that the
+cards of folders written before are the cards their runs would write today."""
+
+
+def card_fields(fields: dict) -> dict:
+    """A run, campaign or benchmark card's fields, without the entries CARD_ABSENT_MEANS implies."""
+    return {k: v for k, v in fields.items() if not (k in CARD_ABSENT_MEANS and v == CARD_ABSENT_MEANS[k])}
+
+
+def card_entry(card: dict, key: str) -> object:
+    """An entry of a card (or of a saved result) as written by `card_fields`: absent means CARD_ABSENT_MEANS."""
+    return card.get(key, CARD_ABSENT_MEANS[key])
 
 
 def check_physics(name: object) -> str:

@@ -613,14 +613,11 @@ def collect_packed(adversaries: list, pack: ArenaPack, on_steps: list, on_resets
                 adversary.after_step(step, on_step, on_reset)
 
 
-def make_packed(name: str, pack: ArenaPack, seeds: list[int], a2c_config: A2CConfig | None = None) -> list:
-    """One fresh adversary of method `name` per arena of `pack` (each as `make` builds it for that arena
-    alone; `paper` learners share stacked networks)."""
-    check_name(name)
-    if name == "paper":
-        packed = PackedA2C(pack, a2c_config or A2CConfig(), seeds)
-        return [PackedPaperMember(packed, i) for i in range(len(pack))]
-    return [ADVERSARIES[name](arena, seed) for arena, seed in zip(pack.arenas, seeds, strict=True)]
+def packed_paper(pack: ArenaPack, seeds: list[int], a2c_config: A2CConfig | None = None) -> list[PackedPaperMember]:
+    """A fresh `paper` learner per arena of `pack` (each initialised as it would be alone), stacked into
+    one `PackedA2C`. Other methods need nothing of the kind: `make` builds each for its arena."""
+    packed = PackedA2C(pack, a2c_config or A2CConfig(), seeds)
+    return [PackedPaperMember(packed, i) for i in range(len(pack))]
 
 
 ADVERSARIES = {

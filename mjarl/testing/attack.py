@@ -32,9 +32,9 @@ from mjarl.sim.core import check_world_count
 from mjarl.sim.spec import (
     CARD_ABSENT_MEANS,
     DEFAULT_PHYSICS,
-    LEGACY_PHYSICS,
     PHYSICS,
     PHYSICS_SPEED_LIMITS_MPS,
+    card_fields,
     check_physics,
     is_number,
 )
@@ -166,9 +166,7 @@ class AttackConfig:
     def card(self, a2c: A2CConfig) -> dict:
         """The run folder's config card. A `paper` run's card is the one mjarl 0.1.0 wrote, so that its
         folders resume; other methods name themselves."""
-        fields = dataclasses.asdict(self)
-        if self.physics == LEGACY_PHYSICS:  # as every card written before the field was
-            fields.pop("physics")
+        fields = card_fields(dataclasses.asdict(self))
         if self.adversary == "paper":
             fields.pop("adversary")
             for key in ("stop_at_first_collision", "friction"):  # fields added since, at their defaults

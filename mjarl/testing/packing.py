@@ -81,17 +81,18 @@ class AttackPack:
         specs = [c.spec() for c in configs]
         seeds = [c.seed for c in configs]
         self.arenas = ArenaPack(specs, [c.worlds for c in configs], seeds, nthread=nthread)
-        name = configs[0].adversary if pack_kind(configs[0]) == "paper" else None
+        paper = pack_kind(configs[0]) == "paper"
         a2c = a2c or A2CConfig(actor_lr=configs[0].actor_lr)
-        if name == "paper":
-            members = adversaries.make_packed("paper", self.arenas, seeds, a2c)
+        members: list
+        if paper:
+            members = adversaries.packed_paper(self.arenas, seeds, a2c)
         else:
             members = [adversaries.make(c.adversary, arena, c.seed, a2c)
                        for c, arena in zip(configs, self.arenas.arenas, strict=True)]
         self.adversaries = members
         self.runs = [AttackRun(config, out, a2c, rerun_every, packed=(arena, adversary))
                      for (config, out), arena, adversary in zip(runs, self.arenas.arenas, members, strict=True)]
-        if name == "paper":  # the learners may have loaded checkpoints: stack what they hold now
+        if paper:  # the learners may have loaded checkpoints: stack what they hold now
             members[0].packed.restack()
 
     @property
