@@ -30,9 +30,11 @@ class Stacked(nn.Module):
             for name in self.names
         )
         self.count = len(modules)
+        self._index = {name: i for i, name in enumerate(self.names)}
 
     def p(self, name: str) -> torch.Tensor:
-        return self.stacked[self.names.index(name)]
+        """The stacked parameter `name`, (L, *shape)."""
+        return self.stacked[self._index[name]]
 
     @torch.no_grad()
     def stack_from(self, modules: list[nn.Module]) -> None:
