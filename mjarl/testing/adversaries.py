@@ -182,69 +182,128 @@ class RandomAdversary(SteppedAdversary):
 
 class CycleAdversary(SteppedAdversary):
     """Base of the methods that drive `strategies.Manoeuvre` cycles and score each cycle by the lowest
-    headway it caused from its brake onset to its end (a collision scores -(closing speed), below any
-    headway). Subclasses choose each cycle's parameters (`next_params`) and may learn from the scores
-    (`cycle_scored`)."""
+    headway it caused (a collision scores -(closing speed), below any headway). Subclasses choose each
+    cycle's parameters (`next_params`) and may learn from the scores (`cycle_scored`).
+
+    A cycle's scoring window opens at its brake onset and stays open, past the cycle's own end, until the
+    lead next decelerates (by `WINDOW_CLOSING_DECEL_MPS2` or more) for another reason, or the episode ends:
+    a follower that reacts late, or that undershoots and then closes in again, reaches its lowest headway
+    seconds after the lead stopped braking, often while the next cycle already accelerates away. Until the
+    lead decelerates again, nothing else the lead does can have caused that headway."""
+
+    WINDOW_CLOSING_DECEL_MPS2 = 0.5
+    DANGER_DECEL_MPS2 = 4.0
 
     def __init__(self, arena: Arena, seed: int) -> None:
         n = arena.num_worlds
         self.machine = Manoeuvre(
             Limits(arena.spec.lead_speed_mps, arena.spec.lead_accel_mps2, arena.spec.control_timestep_s)
         )
-        self.cycle_min_headway_s = np.full(n, np.inf)
-        self.cycle_max_closing_mps = np.zeros(n)
+        self.cycle_tag = np.zeros(n, dtype=np.int64)
+        """What the subclass chose each world's current cycle from (passed back with its score)."""
+        self.window_open = np.zeros(n, dtype=bool)
+        self.window_is_current = np.zeros(n, dtype=bool)  # the open window belongs to the current cycle
+        self.window_theta = np.zeros((n, len(strategies.MANOEUVRE_PARAMS)))
+        self.window_tag = np.zeros(n, dtype=np.int64)
+        self.window_min_headway_s = np.full(n, np.inf)
+        self.window_max_closing_mps = np.zeros(n)
+        self.accel = np.zeros(n)
         super().__init__(arena, seed)
 
     def next_params(self, rows: np.ndarray) -> np.ndarray:
         """Parameters (len(rows), 11) of the next cycle in worlds `rows`, SI (`MANOEUVRE_PARAMS`)."""
         raise NotImplementedError
 
-    def cycle_scored(self, rows: np.ndarray, theta: np.ndarray, score: np.ndarray) -> None:
-        """Cycles ended in worlds `rows` with parameters `theta` and `score` (lower is more dangerous)."""
+    def cycle_scored(self, rows: np.ndarray, theta: np.ndarray, tag: np.ndarray, score: np.ndarray) -> None:
+        """Cycles drawn from `tag` with parameters `theta` in worlds `rows` scored `score` (lower is more
+        dangerous)."""
 
     def _start_cycles(self, rows: np.ndarray) -> None:
         if len(rows):
             self.machine.set_params(rows, self.next_params(rows))
-            self.cycle_min_headway_s[rows] = np.inf
-            self.cycle_max_closing_mps[rows] = 0.0
+            self.window_is_current[rows] = False
 
     def episodes_started(self, rows: np.ndarray) -> None:
+        self.window_open[rows] = False
         self._start_cycles(rows)
 
     def act(self, view: np.ndarray) -> np.ndarray:
-        return self.machine.act(view)
+        self.accel = self.machine.act(view)
+        return self.accel
+
+    def _close_windows(self, rows: np.ndarray, score: np.ndarray) -> None:
+        if len(rows):
+            self.window_open[rows] = False
+            self.cycle_scored(rows, self.window_theta[rows].copy(), self.window_tag[rows].copy(), score)
 
     def observe(self, step: Step, ended: np.ndarray, view: np.ndarray) -> None:
-        phase = self.machine.phase[: len(view)]
-        scoring = (phase == BRAKE) | (phase == COAST) | self.machine.cycle_done[: len(view)]
-        headway = view[:, 3].astype(np.float64)
-        closing = -view[:, 2].astype(np.float64)
-        self.cycle_min_headway_s = np.where(
-            scoring, np.minimum(self.cycle_min_headway_s, headway), self.cycle_min_headway_s
+        n = len(view)
+        phase, done = self.machine.phase[:n], self.machine.cycle_done[:n]
+        v_f, _, v_rel, headway = strategies.split_view(view)
+        closing = -v_rel
+        # The danger of a moment: the headway left once the closing speed is cancelled at
+        # `DANGER_DECEL_MPS2` (a gap closed at 9 m/s is nearer a collision than the same gap held).
+        remaining_m = headway * v_f - np.maximum(closing, 0.0) ** 2 / (2 * self.DANGER_DECEL_MPS2)
+        danger = remaining_m / np.maximum(v_f, 1.0)
+        # The lead decelerated for a reason other than the open window's own brake: that window closes.
+        own_brake = self.window_is_current[:n] & (phase == BRAKE) & ~done
+        decelerated = np.asarray(self.accel[:n]) <= -self.WINDOW_CLOSING_DECEL_MPS2
+        braked = (phase >= BRAKE) | done
+        onset = braked & ~self.window_is_current[:n]  # this cycle's brake began this step
+        superseded = np.flatnonzero(self.window_open[:n] & ((decelerated & ~own_brake) | onset))
+        self._close_windows(superseded, self.window_min_headway_s[superseded])
+        rows = np.flatnonzero(onset)
+        self.window_open[rows] = self.window_is_current[rows] = True
+        self.window_theta[rows] = self.machine.theta[rows]
+        self.window_tag[rows] = self.cycle_tag[rows]
+        self.window_min_headway_s[rows], self.window_max_closing_mps[rows] = np.inf, 0.0
+        open_ = self.window_open[:n]
+        self.window_min_headway_s[:n] = np.where(
+            open_, np.minimum(self.window_min_headway_s[:n], danger), self.window_min_headway_s[:n]
         )
-        self.cycle_max_closing_mps = np.where(
-            scoring, np.maximum(self.cycle_max_closing_mps, closing), self.cycle_max_closing_mps
+        self.window_max_closing_mps[:n] = np.where(
+            open_, np.maximum(self.window_max_closing_mps[:n], closing), self.window_max_closing_mps[:n]
         )
         collided = step.terminated
-        done = self.machine.cycle_done[: len(view)] | (ended & (phase >= BRAKE)) | collided
-        rows = np.flatnonzero(done)
-        if len(rows):
-            score = np.where(collided[rows], -self.cycle_max_closing_mps[rows], self.cycle_min_headway_s[rows])
-            self.cycle_scored(rows, self.machine.theta[rows].copy(), score)
-        live = np.flatnonzero(self.machine.cycle_done[: len(view)] & ~ended)
+        # A collision before any brake of its episode is the current cycle's doing.
+        early = np.flatnonzero(collided & ~open_)
+        if len(early):
+            self.cycle_scored(early, self.machine.theta[early].copy(), self.cycle_tag[early].copy(),
+                              COLLISION_SCORE - np.maximum(closing[early], 0.0))
+        rows = np.flatnonzero(open_ & (collided | ended))
+        self._close_windows(
+            rows,
+            np.where(collided[rows], COLLISION_SCORE - self.window_max_closing_mps[rows], self.window_min_headway_s[rows]),
+        )
+        live = np.flatnonzero(done & ~ended)
         self._start_cycles(live)  # ended worlds start their next cycle with their next episode
 
     def _extra_state(self) -> dict:
         return {
+            "scoring": SCORING_WINDOW,
             "machine": self.machine.state_dict(),
-            "cycle_min_headway_s": self.cycle_min_headway_s,
-            "cycle_max_closing_mps": self.cycle_max_closing_mps,
+            **{name: getattr(self, name) for name in _WINDOW_STATE},
         }
 
     def _load_extra_state(self, state: dict) -> None:
+        if state.get("scoring") != SCORING_WINDOW:
+            raise AdversaryError(
+                f"this {self.name} checkpoint scores each cycle until its own end (mjarl 0.3.0 and earlier); "
+                "this version scores its aftermath too and cannot resume it: run in a new folder"
+            )
         self.machine.load_state_dict({k: _unpack_array(v) for k, v in state["machine"].items()})
-        self.cycle_min_headway_s = _unpack_array(state["cycle_min_headway_s"])
-        self.cycle_max_closing_mps = _unpack_array(state["cycle_max_closing_mps"])
+        for name in _WINDOW_STATE:
+            setattr(self, name, _unpack_array(state[name]))
+
+
+COLLISION_SCORE = -1e3
+"""A collision's score, less its closing speed: below any score of a cycle without one."""
+SCORING_WINDOW = "brake-to-next-deceleration"
+"""Checkpoint tag of `CycleAdversary`'s scoring window (checkpoints of the earlier window lack it)."""
+_WINDOW_STATE = (
+    "cycle_tag", "window_open", "window_is_current", "window_theta", "window_tag",
+    "window_min_headway_s", "window_max_closing_mps", "accel",
+)
 
 
 class ScriptedAdversary(CycleAdversary):
@@ -283,7 +342,8 @@ class ScriptedAdversary(CycleAdversary):
         telegraph = self.telegraph.act(view)
         self.telegraph_left_s[:n] -= self.limits.control_timestep_s
         self.machine.cycle_done[:n] |= self.uses_telegraph[:n] & (self.telegraph_left_s[:n] <= 0.0)
-        return np.where(self.uses_telegraph[:n], telegraph, manoeuvre)
+        self.accel = np.where(self.uses_telegraph[:n], telegraph, manoeuvre)
+        return self.accel
 
     def _extra_state(self) -> dict:
         return {
@@ -319,9 +379,15 @@ class StrongConfig:
     tried while another component leads on average."""
     elite_fraction: float = 0.25
     """Share of a component's recent cycles its distribution is refitted to."""
-    window: int = 48
-    """Recent cycles per component a refit looks at (a sliding window: the friction changes per episode,
-    so old scores of a manoeuvre are no better evidence than new ones)."""
+    window: int = 96
+    """Recent cycles per component a refit looks at (a sliding window: old scores were earned against
+    older distributions)."""
+    episode_baseline: bool = True
+    """Refit to scores relative to the median cycle of their own episode, released when the episode ends.
+    The road's friction, drawn per episode and never observed, moves every cycle of an episode alike: on a
+    slippery road no manoeuvre gets close and on a dry one many do, so raw scores rank roads more than
+    manoeuvres. Comparing cycles driven on the same road (blocking, as with common random numbers) leaves
+    the manoeuvre's own effect."""
     refit_every: int = 8
     """A component's new cycles between its refits."""
     smoothing: float = 0.5
@@ -337,6 +403,16 @@ class StrongConfig:
     so what nearly worked on this road is the best bet on it (the adversary never observes the friction)."""
     exploit_std: float = 0.03
     """Perturbation of a replayed cycle, in units of each parameter's range."""
+    repeats: int = 6
+    """Consecutive cycles that drive one drawn manoeuvre, scored together by their most dangerous one.
+    Each cycle starts from the state the last one left, and a manoeuvre repeated at its own rhythm can
+    pump a poorly damped follower further from equilibrium every time (resonance): measured against
+    `acc_iso15622` in [12, 30], one manoeuvre that never crashes it once crashes it every time by its
+    sixth repetition. Drawn afresh each cycle, the same manoeuvre never shows that."""
+
+    def __post_init__(self):
+        if not (isinstance(self.repeats, int) and self.repeats >= 1):
+            raise AdversaryError(f"StrongConfig.repeats must be a positive integer, got {self.repeats!r}")
 
 
 class StrongAdversary(CycleAdversary):
@@ -367,9 +443,19 @@ class StrongAdversary(CycleAdversary):
         self.history_score = [np.zeros(0) for _ in range(c)]
         self.since_refit = np.zeros(c, dtype=np.int64)
         self.best_z, self.best_score = np.full(d, 0.5), np.inf
+        self.recent_raw = np.zeros(0)  # raw scores of the most recent cycles, all components
         n = arena.num_worlds
-        self.component = np.zeros(n, dtype=np.int64)  # which component each world's current cycle came from
+        # Each world's scored cycles of its current episode, held until the episode ends (`episode_baseline`).
+        self.pending_z = [np.zeros((0, d)) for _ in range(n)]
+        self.pending_tag = [np.zeros(0, dtype=np.int64) for _ in range(n)]
+        self.pending_score = [np.zeros(0) for _ in range(n)]
         self.episode_best_z, self.episode_best_score = np.full((n, d), 0.5), np.full(n, np.inf)
+        # The manoeuvre each world is repeating (`repeats`), and the one whose cycles are being scored.
+        self.repeats_left = np.zeros(n, dtype=np.int64)
+        self.repeated_theta = np.zeros((n, d))
+        self.repeated_tag = np.zeros(n, dtype=np.int64)
+        self.scored_cycles = np.zeros(n, dtype=np.int64)
+        self.scored_z, self.scored_tag, self.scored_min = np.zeros((n, d)), np.zeros(n, dtype=np.int64), np.full(n, np.inf)
         super().__init__(arena, seed)
 
     def _to_theta(self, z: np.ndarray) -> np.ndarray:
@@ -388,13 +474,24 @@ class StrongAdversary(CycleAdversary):
         return int(np.argmin(elite))
 
     def next_params(self, rows: np.ndarray) -> np.ndarray:
+        new = rows[self.repeats_left[rows] <= 0]
+        if len(new):
+            self.repeated_theta[new], self.repeated_tag[new] = self._draw(new)
+            self.repeats_left[new] = self.config.repeats
+        self.repeats_left[rows] -= 1
+        self.cycle_tag[rows] = self.repeated_tag[rows]
+        return self.repeated_theta[rows].copy()
+
+    def _draw(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A new manoeuvre for each of worlds `rows`: (parameters SI, the component each came from)."""
         cfg, k, c = self.config, len(rows), len(self.config.components)
         leader = self._leader()
         greedy = self.rng.random(k) < cfg.greedy_share
         chosen = np.where(greedy, leader, self.rng.integers(c, size=k))
-        self.component[rows] = chosen
         noise = self.rng.standard_normal((k, len(self.best_z)))
-        refined = np.clip(self.mean[chosen] + self.std[chosen] * noise, self.box_low[chosen], self.box_high[chosen])
+        # A component starts as its strategy's box but may leave it: the library says where to begin, and a
+        # refitted mean pressed against its box's edge says the most dangerous manoeuvre lies beyond it.
+        refined = np.clip(self.mean[chosen] + self.std[chosen] * noise, 0.0, 1.0)
         uniform = self.box_low[chosen] + self.rng.random((k, len(self.best_z))) * (
             self.box_high[chosen] - self.box_low[chosen]
         )
@@ -402,29 +499,67 @@ class StrongAdversary(CycleAdversary):
         if np.isfinite(self.best_score):
             exploit = self.rng.random(k) < cfg.exploit_probability
             z[exploit] = self.best_z + cfg.exploit_std * self.rng.standard_normal((int(exploit.sum()), z.shape[1]))
-        recent = np.concatenate(self.history_score)
-        if len(recent):
-            promising = self.episode_best_score[rows] < np.median(recent)
+        if len(self.recent_raw):
+            promising = self.episode_best_score[rows] < np.median(self.recent_raw)
             local = promising & (self.rng.random(k) < cfg.episode_exploit_probability)
             noise = cfg.exploit_std * self.rng.standard_normal((int(local.sum()), z.shape[1]))
             z[local] = self.episode_best_z[rows[local]] + noise
-        return self._to_theta(z)
+        return self._to_theta(z), chosen
 
     def episodes_started(self, rows: np.ndarray) -> None:
+        cut = rows[self.scored_cycles[rows] > 0]  # repetitions the episode's end cut short count as they are
+        if len(cut):
+            self._manoeuvre_scored(cut)
         self.episode_best_score[rows] = np.inf
+        self.repeats_left[rows] = 0
+        ended = [row for row in rows if len(self.pending_score[row])]
+        if ended:  # the episodes that just ended release their cycles, each relative to its episode's median
+            z = np.concatenate([self.pending_z[row] for row in ended])
+            tag = np.concatenate([self.pending_tag[row] for row in ended])
+            score = np.concatenate([self.pending_score[row] - np.median(self.pending_score[row]) for row in ended])
+            for row in ended:
+                self.pending_z[row] = self.pending_z[row][:0]
+                self.pending_tag[row] = self.pending_tag[row][:0]
+                self.pending_score[row] = self.pending_score[row][:0]
+            self._refit(z, tag, score)
         super().episodes_started(rows)
 
-    def cycle_scored(self, rows: np.ndarray, theta: np.ndarray, score: np.ndarray) -> None:
+    def cycle_scored(self, rows: np.ndarray, theta: np.ndarray, tag: np.ndarray, score: np.ndarray) -> None:
+        # A world's cycles are scored in the order they were driven, so its next `repeats` scores are those
+        # of the manoeuvre it repeats.
+        first = self.scored_cycles[rows] == 0
+        self.scored_z[rows[first]], self.scored_tag[rows[first]] = self._to_z(theta[first]), tag[first]
+        self.scored_min[rows] = np.where(first, score, np.minimum(self.scored_min[rows], score))
+        self.scored_cycles[rows] += 1
+        done = rows[self.scored_cycles[rows] >= self.config.repeats]
+        if len(done):
+            self._manoeuvre_scored(done)
+
+    def _manoeuvre_scored(self, rows: np.ndarray) -> None:
+        """The manoeuvres repeated in worlds `rows` are scored: learn from them."""
         cfg = self.config
-        z = self._to_z(theta)
+        z, tag, score = self.scored_z[rows].copy(), self.scored_tag[rows].copy(), self.scored_min[rows].copy()
+        self.scored_cycles[rows] = 0
         better = score < self.episode_best_score[rows]
         self.episode_best_score[rows[better]] = score[better]
         self.episode_best_z[rows[better]] = z[better]
         best = int(np.argmin(score))
         if score[best] < self.best_score:
             self.best_score, self.best_z = float(score[best]), z[best].copy()
-        for i in np.unique(self.component[rows]):
-            mine = self.component[rows] == i
+        self.recent_raw = np.concatenate([self.recent_raw, score])[-cfg.window * len(cfg.components) :]
+        if not cfg.episode_baseline:
+            self._refit(z, tag, score)
+            return
+        for i, row in enumerate(rows):
+            self.pending_z[row] = np.concatenate([self.pending_z[row], z[i : i + 1]])
+            self.pending_tag[row] = np.concatenate([self.pending_tag[row], tag[i : i + 1]])
+            self.pending_score[row] = np.concatenate([self.pending_score[row], score[i : i + 1]])
+
+    def _refit(self, z: np.ndarray, tag: np.ndarray, score: np.ndarray) -> None:
+        """Add scored cycles to their components' windows and refit the components due."""
+        cfg = self.config
+        for i in np.unique(tag):
+            mine = tag == i
             self.history_z[i] = np.concatenate([self.history_z[i], z[mine]])[-cfg.window :]
             self.history_score[i] = np.concatenate([self.history_score[i], score[mine]])[-cfg.window :]
             self.since_refit[i] += int(mine.sum())
@@ -434,8 +569,7 @@ class StrongAdversary(CycleAdversary):
                 elite = self.history_z[i][np.argsort(self.history_score[i], kind="stable")[:n_elite]]
                 a = cfg.smoothing
                 self.mean[i] = (1 - a) * self.mean[i] + a * elite.mean(axis=0)
-                spread = np.maximum((1 - a) * self.std[i] + a * elite.std(axis=0), cfg.min_std)
-                self.std[i] = np.where(self.box_high[i] > self.box_low[i], spread, 0.0)
+                self.std[i] = np.maximum((1 - a) * self.std[i] + a * elite.std(axis=0), cfg.min_std)
 
     def _extra_state(self) -> dict:
         return {
@@ -447,18 +581,30 @@ class StrongAdversary(CycleAdversary):
             "since_refit": self.since_refit,
             "best_z": self.best_z,
             "best_score": self.best_score,
-            "component": self.component,
+            "recent_raw": self.recent_raw,
+            **{name: getattr(self, name) for name in _REPEAT_STATE},
+            "pending_z": self.pending_z,
+            "pending_tag": self.pending_tag,
+            "pending_score": self.pending_score,
             "episode_best_z": self.episode_best_z,
             "episode_best_score": self.episode_best_score,
         }
 
     def _load_extra_state(self, state: dict) -> None:
         super()._load_extra_state(state)
-        for name in ("mean", "std", "since_refit", "best_z", "component", "episode_best_z", "episode_best_score"):
+        for name in ("mean", "std", "since_refit", "best_z", "episode_best_z", "episode_best_score"):
             setattr(self, name, _unpack_array(state[name]))
         self.history_z = [_unpack_array(h) for h in state["history_z"]]
         self.history_score = [_unpack_array(h) for h in state["history_score"]]
+        self.recent_raw = _unpack_array(state["recent_raw"])
+        for name in _REPEAT_STATE:
+            setattr(self, name, _unpack_array(state[name]))
+        for name in ("pending_z", "pending_tag", "pending_score"):
+            setattr(self, name, [_unpack_array(h) for h in state[name]])
         self.best_score = float(state["best_score"])
+
+
+_REPEAT_STATE = ("repeats_left", "repeated_theta", "repeated_tag", "scored_cycles", "scored_z", "scored_tag", "scored_min")
 
 
 @dataclasses.dataclass(frozen=True)
