@@ -8,6 +8,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from mjarl.cli import main
@@ -176,3 +177,55 @@ def test_a_paper_run_interrupted_under_mjarl_0_1_resumes_to_its_uninterrupted_ro
     assert _followers_clean(run.rows(), new_from=4)
     with pytest.raises(MjarlError, match="resume it with --adversary paper"):
         AttackRun(dataclasses.replace(config, adversary="strong"), folder)
+
+
+def _strong_on(follower="acc_iso15622", worlds=4, seed=0):
+    from mjarl.episodes.arena import Arena
+
+    spec = AttackConfig(follower=follower, lead_speed_mps=(12.0, 30.0), worlds=worlds, episode_s=300.0).spec()
+    arena = Arena(spec, worlds, seed=seed)
+    return arena, adversaries.make("strong", arena, seed)
+
+
+def test_strong_drives_each_drawn_manoeuvre_for_its_repeats_and_scores_them_together():
+    arena, strong = _strong_on()
+    repeats = strong.config.repeats
+    drawn, scored = [], []
+    draw, score = strong._draw, strong._manoeuvre_scored
+    strong._draw = lambda rows: (drawn.append(rows.copy()), draw(rows))[1]
+    strong._manoeuvre_scored = lambda rows: (scored.append(rows.copy()), score(rows))[1]
+    thetas = [[t.copy()] for t in strong.machine.theta]  # the parameters of every cycle each world started
+    set_params = strong.machine.set_params
+
+    def spy(rows, theta):
+        for row, t in zip(rows, theta, strict=True):
+            thetas[row].append(t.copy())
+        set_params(rows, theta)
+
+    strong.machine.set_params = spy
+    for _ in range(370):  # 370 chunks of 20 control steps: 296 s, all within every world's first episode
+        strong.collect()
+    assert max(len(c) for c in thetas) > repeats, [len(c) for c in thetas]
+    for cycles in thetas:
+        blocks = [cycles[i : i + repeats] for i in range(0, len(cycles), repeats)]
+        assert all(np.array_equal(block[0], t) for block in blocks for t in block)
+        assert all(not np.array_equal(a[0], b[0]) for a, b in zip(blocks, blocks[1:], strict=False))
+    n_drawn = sum(len(r) for r in drawn)
+    assert n_drawn == sum(-(-len(c) // repeats) - 1 for c in thetas)  # one draw per block (the first: at start)
+    finished = sum(len(c) >= repeats + 2 for c in thetas)  # worlds whose block's last cycle is over
+    assert finished and sum(len(r) for r in scored) >= finished, [len(c) for c in thetas]
+
+
+def test_a_strong_checkpoint_of_mjarl_0_3_is_refused_with_a_clear_error():
+    _, strong = _strong_on()
+    state = strong.state_dict()
+    strong.load_state_dict(state)  # today's own checkpoint loads
+    del state["scoring"]  # what a 0.3.0 checkpoint lacks
+    with pytest.raises(adversaries.AdversaryError, match="cannot resume it: run in a new folder"):
+        strong.load_state_dict(state)
+
+
+def test_strong_config_refuses_non_positive_repeats():
+    for bad in (0, -1, 1.5):
+        with pytest.raises(adversaries.AdversaryError, match="repeats must be a positive integer"):
+            adversaries.StrongConfig(repeats=bad)

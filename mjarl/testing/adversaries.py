@@ -16,7 +16,7 @@ tensors, strings and numbers only (checkpoints load with `weights_only=True`).
 | `random` | uniform random accelerations within the limits, each held for a random 0.4-4 s |
 | `scripted` | random search over the strategy library: a random strategy and parameters per cycle |
 | `cem` | the cross-entropy method over open-loop lead profiles, one profile per episode |
-| `strong` | the cross-entropy method over closed-loop manoeuvres, one manoeuvre per cycle (the default) |
+| `strong` | the cross-entropy method over closed-loop manoeuvres, each repeated for several cycles (the default) |
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from mjarl.agents import strategies
-from mjarl.agents.strategies import BRAKE, COAST, Limits, Manoeuvre, RandomTelegraph
+from mjarl.agents.strategies import BRAKE, Limits, Manoeuvre, RandomTelegraph
 from mjarl.episodes.arena import Arena, ArenaPack, Step
 from mjarl.errors import MjarlError
 from mjarl.learn.a2c import A2C, A2CConfig
@@ -268,13 +268,15 @@ class CycleAdversary(SteppedAdversary):
         # A collision before any brake of its episode is the current cycle's doing.
         early = np.flatnonzero(collided & ~open_)
         if len(early):
-            self.cycle_scored(early, self.machine.theta[early].copy(), self.cycle_tag[early].copy(),
-                              COLLISION_SCORE - np.maximum(closing[early], 0.0))
+            self.cycle_scored(
+                early,
+                self.machine.theta[early].copy(),
+                self.cycle_tag[early].copy(),
+                COLLISION_SCORE - np.maximum(closing[early], 0.0),
+            )
         rows = np.flatnonzero(open_ & (collided | ended))
-        self._close_windows(
-            rows,
-            np.where(collided[rows], COLLISION_SCORE - self.window_max_closing_mps[rows], self.window_min_headway_s[rows]),
-        )
+        hit = COLLISION_SCORE - self.window_max_closing_mps[rows]
+        self._close_windows(rows, np.where(collided[rows], hit, self.window_min_headway_s[rows]))
         live = np.flatnonzero(done & ~ended)
         self._start_cycles(live)  # ended worlds start their next cycle with their next episode
 
@@ -301,8 +303,14 @@ COLLISION_SCORE = -1e3
 SCORING_WINDOW = "brake-to-next-deceleration"
 """Checkpoint tag of `CycleAdversary`'s scoring window (checkpoints of the earlier window lack it)."""
 _WINDOW_STATE = (
-    "cycle_tag", "window_open", "window_is_current", "window_theta", "window_tag",
-    "window_min_headway_s", "window_max_closing_mps", "accel",
+    "cycle_tag",
+    "window_open",
+    "window_is_current",
+    "window_theta",
+    "window_tag",
+    "window_min_headway_s",
+    "window_max_closing_mps",
+    "accel",
 )
 
 
@@ -373,7 +381,7 @@ class StrongConfig:
     """Mixture components: one search distribution inside each named box of the strategy library
     (`strategies.STRATEGY_BOXES`; "manoeuvre" is the whole box)."""
     greedy_share: float = 0.5
-    """Share of cycles drawn from the refined distribution of the component whose recent elite is the most
+    """Share of manoeuvres drawn from the refined distribution of the component whose recent elite is the most
     dangerous; the rest are drawn uniformly from a random component's box (as `scripted` does), so that a
     manoeuvre that only crashes on the rare slippery road (1 episode in 12 is at mu <= 0.45) keeps being
     tried while another component leads on average."""
@@ -395,11 +403,11 @@ class StrongConfig:
     min_std: float = 0.04
     """Floor of the sampling spread, in units of each parameter's range."""
     exploit_probability: float = 0.2
-    """Chance that a cycle replays the most dangerous parameters found so far, slightly perturbed: a
+    """Chance that a drawn manoeuvre replays the most dangerous parameters found so far, slightly perturbed: a
     manoeuvre that nearly worked is tried again on other roads and from other starts."""
     episode_exploit_probability: float = 0.5
-    """Chance that a cycle replays, perturbed, the most dangerous cycle of its own episode so far, once that
-    one was more dangerous than the median recent cycle: the road's friction is fixed within an episode,
+    """Chance that a drawn manoeuvre replays, perturbed, the most dangerous one of its own episode so far, once
+    that one was more dangerous than the median recent one: the road's friction is fixed within an episode,
     so what nearly worked on this road is the best bet on it (the adversary never observes the friction)."""
     exploit_std: float = 0.03
     """Perturbation of a replayed cycle, in units of each parameter's range."""
@@ -410,24 +418,28 @@ class StrongConfig:
     `acc_iso15622` in [12, 30], one manoeuvre that never crashes it once crashes it every time by its
     sixth repetition. Drawn afresh each cycle, the same manoeuvre never shows that."""
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not (isinstance(self.repeats, int) and self.repeats >= 1):
             raise AdversaryError(f"StrongConfig.repeats must be a positive integer, got {self.repeats!r}")
 
 
 class StrongAdversary(CycleAdversary):
-    """The cross-entropy method over closed-loop manoeuvres (`strategies.Manoeuvre`), as a mixture with one
-    component per strategy of the library.
+    """The cross-entropy method over repeated closed-loop manoeuvres (`strategies.Manoeuvre`), as a mixture
+    with one component per strategy of the library.
 
     Why this shape: a collision needs a coherent manoeuvre held for seconds (reach a speed, wait for the
     follower's most vulnerable moment, brake to the limit and keep braking), which step-wise exploration
-    noise averages away. A cycle is one such manoeuvre, closed-loop on the observation, scored by the
-    lowest headway it caused; many cycles per episode and many worlds at once give the search hundreds
-    of scored manoeuvres per hundred episodes. Each component is a Gaussian per parameter (in units of
-    its range) inside its strategy's box, starting uniform-like over the box and refitted to its own most
-    dangerous recent cycles; the leading component's Gaussian draws `greedy_share` of the cycles, the rest
-    are uniform draws from the library's boxes (exploration as in `scripted`); the best manoeuvre of the
-    run and of the current episode are replayed, perturbed, part of the time."""
+    noise averages away. A cycle is one such manoeuvre, closed-loop on the observation. A drawn manoeuvre
+    drives `repeats` consecutive cycles, because each cycle starts where the last left the follower and a
+    periodic lead can pump a poorly damped follower into a collision no single cycle causes; it is scored
+    by the most dangerous of its cycles (`CycleAdversary`: the lowest headway left after the closing speed,
+    from each brake to the lead's next deceleration). Scores count relative to the other manoeuvres of
+    their episode, on the same unobserved road (`StrongConfig.episode_baseline`). Each component is a
+    Gaussian per parameter (in units of its range), started uniform-like over its strategy's box and
+    refitted to its own most dangerous recent manoeuvres, free to leave the box; the leading component
+    draws `greedy_share` of the manoeuvres, the rest are uniform draws from the library's boxes
+    (exploration as in `scripted`); the best manoeuvre of the run and of the current episode are
+    replayed, perturbed, part of the time."""
 
     name = "strong"
 
@@ -455,7 +467,8 @@ class StrongAdversary(CycleAdversary):
         self.repeated_theta = np.zeros((n, d))
         self.repeated_tag = np.zeros(n, dtype=np.int64)
         self.scored_cycles = np.zeros(n, dtype=np.int64)
-        self.scored_z, self.scored_tag, self.scored_min = np.zeros((n, d)), np.zeros(n, dtype=np.int64), np.full(n, np.inf)
+        self.scored_z, self.scored_tag = np.zeros((n, d)), np.zeros(n, dtype=np.int64)
+        self.scored_min = np.full(n, np.inf)
         super().__init__(arena, seed)
 
     def _to_theta(self, z: np.ndarray) -> np.ndarray:
@@ -604,7 +617,15 @@ class StrongAdversary(CycleAdversary):
         self.best_score = float(state["best_score"])
 
 
-_REPEAT_STATE = ("repeats_left", "repeated_theta", "repeated_tag", "scored_cycles", "scored_z", "scored_tag", "scored_min")
+_REPEAT_STATE = (
+    "repeats_left",
+    "repeated_theta",
+    "repeated_tag",
+    "scored_cycles",
+    "scored_z",
+    "scored_tag",
+    "scored_min",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -778,7 +799,7 @@ DESCRIPTIONS = {
     "random": "uniform random lead accelerations within the limits, each held 0.4-4 s (baseline)",
     "scripted": "random search over the strategy library: a random strategy and parameters per cycle",
     "cem": "cross-entropy method over open-loop 2 s-segment lead profiles, one profile per episode",
-    "strong": "cross-entropy search over closed-loop manoeuvres, one mixture component per library strategy (default)",
+    "strong": "cross-entropy search over repeated closed-loop manoeuvres, a component per library strategy (default)",
 }
 DEFAULT = "strong"
 
