@@ -229,3 +229,26 @@ def test_strong_config_refuses_non_positive_repeats():
     for bad in (0, -1, 1.5):
         with pytest.raises(adversaries.AdversaryError, match="repeats must be a positive integer"):
             adversaries.StrongConfig(repeats=bad)
+
+
+def test_a_finished_strong_run_of_mjarl_0_3_still_reports_and_an_unfinished_one_is_refused(tmp_path):
+    from mjarl.testing import checkpoint
+
+    def as_written_by_0_3(folder):  # strip what 0.3's strong checkpoints lack
+        state = checkpoint.load(folder / "checkpoint.pt")
+        del state["adversary"]["scoring"]
+        checkpoint.save(folder / "checkpoint.pt", state)
+
+    config = AttackConfig(follower="acc_iso15622", episodes=4, worlds=2, episode_s=20.0, adversary="strong",
+                          checkpoint_every=10)
+    done, unfinished = tmp_path / "done", tmp_path / "unfinished"
+    run = AttackRun(config, done)
+    assert run.run(progress=False)
+    rows = run.rows()
+    del run
+    assert not AttackRun(config, unfinished).run(progress=False, stop_after=10)
+    for folder in (done, unfinished):
+        as_written_by_0_3(folder)
+    assert AttackRun(config, done).rows() == rows  # its report needs the rows, not the adversary
+    with pytest.raises(adversaries.AdversaryError, match="run in a new folder"):
+        AttackRun(config, unfinished)

@@ -313,12 +313,13 @@ class AttackRun:
     def _load_checkpoint(self) -> None:
         state = checkpoint.load(self.checkpoint_path)
         self.arena.load_state_dict(state["arena"])
-        self.adversary.load_state_dict(state["adversary"])
         self.recorder.load_state_dict(state["recorder"])
         self.finished, self.updates = int(state["finished"]), int(state["updates"])
         self.outputs.truncate(self.finished, state["cases"], state.get("rows_sha256"), str(self.checkpoint_path))
         hits = [int(row["episode"]) for row in self.rows() if row["collision"] == "1"]
         self.collisions, self.first_collision = len(hits), min(hits) if hits else None
+        if not self.done:  # a finished run collects no more (and saves no checkpoint): its rows are all it needs,
+            self.adversary.load_state_dict(state["adversary"])  # so an adversary's older format does not matter
 
 
 WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO, errno.EROFS})
