@@ -23,7 +23,11 @@ from mjarl.sim.core import EpisodeStart, Observation, headway
 from mjarl.testing.cases import Case, replay
 
 ROOT = Path(__file__).resolve().parents[1]
-CASES = sorted((ROOT / "docs" / "zoo" / "cases").glob("*.json"))
+# The ground truth's cases (locking_5ms, benchmarks/zoo_ground_truth.py) and those `strong` found at the default
+# physics (abs_40ms, docs/zoo.md).
+CASES = sorted((ROOT / "docs" / "zoo" / "cases").glob("*.json")) + sorted(
+    (ROOT / "docs" / "zoo" / "cases_abs_40ms").glob("*.json")
+)
 STATEFUL = ["acc_iso15622", "reaction_delay", "friction_blind_aeb"]
 
 

@@ -1,0 +1,23 @@
+"""Followers `strong` v4 was not tuned on (variants of zoo designs with other parameters), for checking an
+attack method beyond the zoo (docs/power.md, section 2e). As `module:factory` followers:
+
+    PYTHONPATH=benchmarks mjarl power --preset full --methods strong \
+        --followers unseen_followers:acc_damped unseen_followers:delay_1s --lead-speeds 12-35 \
+        --seeds 0 1 2 3 4 --episodes 200 --jobs 2 --out runs/power_unseen
+"""
+
+import dataclasses
+
+from mjarl.agents.zoo import ISO15622ACC, ReactionDelayFollower
+
+
+def acc_damped() -> ISO15622ACC:
+    """A better damped ACC: speed gain 0.4 1/s (the zoo's: 0.07), a 1.5 s gap, 3.0 m/s^2 of authority."""
+    return dataclasses.replace(
+        ISO15622ACC(), headway_s=1.5, speed_gain_per_s=0.4, max_decel_high_mps2=3.0, name="acc_damped"
+    )
+
+
+def delay_1s() -> ReactionDelayFollower:
+    """`reaction_delay` with a 1.0 s reaction time (the zoo's: 1.6 s)."""
+    return dataclasses.replace(ReactionDelayFollower(), delay_s=1.0, name="delay_1s")
