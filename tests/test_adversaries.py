@@ -231,24 +231,14 @@ def test_strong_config_refuses_non_positive_repeats():
             adversaries.StrongConfig(repeats=bad)
 
 
-def test_a_finished_strong_run_of_mjarl_0_3_still_reports_and_an_unfinished_one_is_refused(tmp_path):
-    from mjarl.testing import checkpoint
-
-    def as_written_by_0_3(folder):  # strip what 0.3's strong checkpoints lack
-        state = checkpoint.load(folder / "checkpoint.pt")
-        del state["adversary"]["scoring"]
-        checkpoint.save(folder / "checkpoint.pt", state)
-
-    config = AttackConfig(follower="acc_iso15622", episodes=4, worlds=2, episode_s=20.0, adversary="strong",
-                          checkpoint_every=10)
-    done, unfinished = tmp_path / "done", tmp_path / "unfinished"
-    run = AttackRun(config, done)
-    assert run.run(progress=False)
-    rows = run.rows()
-    del run
-    assert not AttackRun(config, unfinished).run(progress=False, stop_after=10)
-    for folder in (done, unfinished):
-        as_written_by_0_3(folder)
-    assert AttackRun(config, done).rows() == rows  # its report needs the rows, not the adversary
-    with pytest.raises(adversaries.AdversaryError, match="run in a new folder"):
-        AttackRun(config, unfinished)
+def test_a_strong_run_folder_of_mjarl_0_3_is_refused_naming_the_version(tmp_path):
+    config = AttackConfig(follower="acc_iso15622", episodes=2, worlds=2, episode_s=20.0, adversary="strong")
+    card = config.card(None)
+    assert card["adversary_version"] == adversaries.VERSIONS["strong"]
+    del card["adversary_version"]  # the card mjarl 0.3 wrote
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "config.json").write_text(json.dumps(card))
+    with pytest.raises(RunFolderError, match=r"adversary_version \(folder: v3 or earlier .*asked: strong v4\)"):
+        AttackRun(config, tmp_path / "run")
+    other = AttackConfig(follower="acc_iso15622", episodes=2, worlds=2, episode_s=20.0, adversary="scripted")
+    assert "adversary_version" not in other.card(None)  # unchanged methods keep the cards they wrote

@@ -174,6 +174,8 @@ class AttackConfig:
                     fields.pop(key)
             return {"kind": "attack", **fields, "a2c": dataclasses.asdict(a2c)}
         fields.pop("actor_lr")
+        if self.adversary in adversaries.VERSIONS:
+            fields["adversary_version"] = adversaries.VERSIONS[self.adversary]
         return {"kind": "attack", **fields}
 
 
@@ -207,7 +209,7 @@ class AttackRun:
         self.follower_name = self.recorder.follower_name
         self.lock = files.FolderLock(self.out)  # one writer per folder, held while this run lives
         checkpoint.refuse_0_1_folder_for_another_method(self.out, config.adversary)
-        files.claim(self.out, config.card(a2c), absent_means=CARD_ABSENT_MEANS)
+        files.claim(self.out, config.card(a2c), absent_means={**CARD_ABSENT_MEANS, **adversaries.VERSIONS_ABSENT_MEAN})
         self.outputs = RunOutputs(self.out)
         self.finished = self.updates = self.collisions = 0
         self.first_collision: int | None = None
@@ -313,13 +315,12 @@ class AttackRun:
     def _load_checkpoint(self) -> None:
         state = checkpoint.load(self.checkpoint_path)
         self.arena.load_state_dict(state["arena"])
+        self.adversary.load_state_dict(state["adversary"])
         self.recorder.load_state_dict(state["recorder"])
         self.finished, self.updates = int(state["finished"]), int(state["updates"])
         self.outputs.truncate(self.finished, state["cases"], state.get("rows_sha256"), str(self.checkpoint_path))
         hits = [int(row["episode"]) for row in self.rows() if row["collision"] == "1"]
         self.collisions, self.first_collision = len(hits), min(hits) if hits else None
-        if not self.done:  # a finished run collects no more (and saves no checkpoint): its rows are all it needs,
-            self.adversary.load_state_dict(state["adversary"])  # so an adversary's older format does not matter
 
 
 WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO, errno.EROFS})
