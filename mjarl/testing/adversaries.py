@@ -181,9 +181,11 @@ class RandomAdversary(SteppedAdversary):
 
 
 class CycleAdversary(SteppedAdversary):
-    """Base of the methods that drive `strategies.Manoeuvre` cycles and score each cycle by the lowest
-    headway it caused (a collision scores -(closing speed), below any headway). Subclasses choose each
-    cycle's parameters (`next_params`) and may learn from the scores (`cycle_scored`).
+    """Base of the methods that drive `strategies.Manoeuvre` cycles and score each cycle by the most
+    dangerous moment it caused: the least headway left once the closing speed is cancelled at
+    `DANGER_DECEL_MPS2` (a collision scores `COLLISION_SCORE` less its closing speed, below any of those).
+    Subclasses choose each cycle's parameters (`next_params`) and may learn from the scores
+    (`cycle_scored`).
 
     A cycle's scoring window opens at its brake onset and stays open, past the cycle's own end, until the
     lead next decelerates (by `WINDOW_CLOSING_DECEL_MPS2` or more) for another reason, or the episode ends:
@@ -205,7 +207,7 @@ class CycleAdversary(SteppedAdversary):
         self.window_is_current = np.zeros(n, dtype=bool)  # the open window belongs to the current cycle
         self.window_theta = np.zeros((n, len(strategies.MANOEUVRE_PARAMS)))
         self.window_tag = np.zeros(n, dtype=np.int64)
-        self.window_min_headway_s = np.full(n, np.inf)
+        self.window_min_danger_s = np.full(n, np.inf)
         self.window_max_closing_mps = np.zeros(n)
         self.accel = np.zeros(n)
         super().__init__(arena, seed)
@@ -251,15 +253,15 @@ class CycleAdversary(SteppedAdversary):
         braked = (phase >= BRAKE) | done
         onset = braked & ~self.window_is_current[:n]  # this cycle's brake began this step
         superseded = np.flatnonzero(self.window_open[:n] & ((decelerated & ~own_brake) | onset))
-        self._close_windows(superseded, self.window_min_headway_s[superseded])
+        self._close_windows(superseded, self.window_min_danger_s[superseded])
         rows = np.flatnonzero(onset)
         self.window_open[rows] = self.window_is_current[rows] = True
         self.window_theta[rows] = self.machine.theta[rows]
         self.window_tag[rows] = self.cycle_tag[rows]
-        self.window_min_headway_s[rows], self.window_max_closing_mps[rows] = np.inf, 0.0
+        self.window_min_danger_s[rows], self.window_max_closing_mps[rows] = np.inf, 0.0
         open_ = self.window_open[:n]
-        self.window_min_headway_s[:n] = np.where(
-            open_, np.minimum(self.window_min_headway_s[:n], danger), self.window_min_headway_s[:n]
+        self.window_min_danger_s[:n] = np.where(
+            open_, np.minimum(self.window_min_danger_s[:n], danger), self.window_min_danger_s[:n]
         )
         self.window_max_closing_mps[:n] = np.where(
             open_, np.maximum(self.window_max_closing_mps[:n], closing), self.window_max_closing_mps[:n]
@@ -276,7 +278,7 @@ class CycleAdversary(SteppedAdversary):
             )
         rows = np.flatnonzero(open_ & (collided | ended))
         hit = COLLISION_SCORE - self.window_max_closing_mps[rows]
-        self._close_windows(rows, np.where(collided[rows], hit, self.window_min_headway_s[rows]))
+        self._close_windows(rows, np.where(collided[rows], hit, self.window_min_danger_s[rows]))
         live = np.flatnonzero(done & ~ended)
         self._start_cycles(live)  # ended worlds start their next cycle with their next episode
 
@@ -308,7 +310,7 @@ _WINDOW_STATE = (
     "window_is_current",
     "window_theta",
     "window_tag",
-    "window_min_headway_s",
+    "window_min_danger_s",
     "window_max_closing_mps",
     "accel",
 )
