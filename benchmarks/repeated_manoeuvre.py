@@ -63,10 +63,8 @@ def main() -> None:
         hit_s, low = run(args.follower, tuple(args.lead_speeds), mu, theta, args.worlds, args.episode_s)
         crashed = ~np.isnan(hit_s)
         when = f", at {np.nanmin(hit_s):.0f}-{np.nanmax(hit_s):.0f} s" if crashed.any() else ""
-        print(
-            f"mu {mu}: {int(crashed.sum())} of {args.worlds} worlds crashed{when}; "
-            f"lowest min t_h of the others {low[~crashed].min() if (~crashed).any() else float('nan'):.2f} s"
-        )
+        rest = f"; lowest min t_h of the others {low[~crashed].min():.2f} s" if (~crashed).any() else ""
+        print(f"mu {mu}: {int(crashed.sum())} of {args.worlds} worlds crashed{when}{rest}")
 
 
 if __name__ == "__main__":
