@@ -21,3 +21,13 @@ def acc_damped() -> ISO15622ACC:
 def delay_1s() -> ReactionDelayFollower:
     """`reaction_delay` with a 1.0 s reaction time (the zoo's: 1.6 s)."""
     return dataclasses.replace(ReactionDelayFollower(), delay_s=1.0, name="delay_1s")
+
+
+def acc_short_gap() -> ISO15622ACC:
+    """The zoo's ACC at its shortest common time gap, 1.2 s (the zoo's: 2.0 s)."""
+    return dataclasses.replace(ISO15622ACC(), headway_s=1.2, name="acc_short_gap")
+
+
+def acc_4_5() -> ISO15622ACC:
+    """The zoo's ACC with 4.5 m/s^2 of braking authority at highway speed (the zoo's: 3.5 m/s^2)."""
+    return dataclasses.replace(ISO15622ACC(), max_decel_high_mps2=4.5, name="acc_4_5")
