@@ -806,7 +806,8 @@ DESCRIPTIONS = {
 DEFAULT = "strong"
 VERSIONS = {"strong": "strong v4"}
 """The run card's `adversary_version` of the methods whose algorithm changed since they first shipped: a
-folder they wrote before holds other results, which a run must not resume or report as its own."""
+folder they wrote before holds other results, which a run must not resume or report as its own. Give a
+method a new entry whenever a change alters its results (and a method not listed yet, its first)."""
 VERSIONS_ABSENT_MEAN = {"adversary_version": "v3 or earlier (mjarl 0.3 and before)"}
 """What a run card without `adversary_version` ran (`mjarl.files.claim` says so when it refuses)."""
 
