@@ -312,7 +312,6 @@ _WINDOW_STATE = (
     "window_tag",
     "window_min_danger_s",
     "window_max_closing_mps",
-    "accel",
 )
 
 
@@ -464,10 +463,9 @@ class StrongAdversary(CycleAdversary):
         self.pending_tag = [np.zeros(0, dtype=np.int64) for _ in range(n)]
         self.pending_score = [np.zeros(0) for _ in range(n)]
         self.episode_best_z, self.episode_best_score = np.full((n, d), 0.5), np.full(n, np.inf)
-        # The manoeuvre each world is repeating (`repeats`), and the one whose cycles are being scored.
+        # Cycles left of the manoeuvre each world repeats (its parameters: `machine.theta`, its component:
+        # `cycle_tag`), and the manoeuvre whose cycles are being scored (scoring lags the driving).
         self.repeats_left = np.zeros(n, dtype=np.int64)
-        self.repeated_theta = np.zeros((n, d))
-        self.repeated_tag = np.zeros(n, dtype=np.int64)
         self.scored_cycles = np.zeros(n, dtype=np.int64)
         self.scored_z, self.scored_tag = np.zeros((n, d)), np.zeros(n, dtype=np.int64)
         self.scored_min = np.full(n, np.inf)
@@ -489,13 +487,14 @@ class StrongAdversary(CycleAdversary):
         return int(np.argmin(elite))
 
     def next_params(self, rows: np.ndarray) -> np.ndarray:
-        new = rows[self.repeats_left[rows] <= 0]
-        if len(new):
-            self.repeated_theta[new], self.repeated_tag[new] = self._draw(new)
-            self.repeats_left[new] = self.config.repeats
+        new = self.repeats_left[rows] <= 0
+        theta = np.empty((len(rows), len(strategies.MANOEUVRE_PARAMS)))
+        theta[~new] = self.machine.theta[rows[~new]]  # the last cycle's, driven again
+        if new.any():
+            theta[new], self.cycle_tag[rows[new]] = self._draw(rows[new])
+            self.repeats_left[rows[new]] = self.config.repeats
         self.repeats_left[rows] -= 1
-        self.cycle_tag[rows] = self.repeated_tag[rows]
-        return self.repeated_theta[rows].copy()
+        return theta
 
     def _draw(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A new manoeuvre for each of worlds `rows`: (parameters SI, the component each came from)."""
@@ -621,8 +620,6 @@ class StrongAdversary(CycleAdversary):
 
 _REPEAT_STATE = (
     "repeats_left",
-    "repeated_theta",
-    "repeated_tag",
     "scored_cycles",
     "scored_z",
     "scored_tag",
