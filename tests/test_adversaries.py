@@ -242,3 +242,28 @@ def test_a_strong_run_folder_of_mjarl_0_3_is_refused_naming_the_version(tmp_path
         AttackRun(config, tmp_path / "run")
     other = AttackConfig(follower="acc_iso15622", episodes=2, worlds=2, episode_s=20.0, adversary="scripted")
     assert "adversary_version" not in other.card(None)  # unchanged methods keep the cards they wrote
+
+
+def test_a_scripted_run_interrupted_under_mjarl_0_3_resumes_to_its_uninterrupted_rows(tmp_path):
+    # `scripted` never acts on its cycle scores, so 0.4's new scoring window does not stop its 0.3 folders
+    # from resuming: a checkpoint laid out as 0.3's (its scoring entries, no "scoring" tag) resumes exactly.
+    import torch
+
+    from mjarl.testing import checkpoint
+
+    config = AttackConfig(follower="weak", lead_speed_mps=(12.0, 35.0), episodes=6, worlds=3, episode_s=40.0,
+                          seed=4, adversary="scripted", checkpoint_every=7)
+    whole = AttackRun(config, tmp_path / "whole")
+    assert whole.run(progress=False)
+    assert not AttackRun(config, tmp_path / "parts").run(progress=False, stop_after=7)
+    state = checkpoint.load(tmp_path / "parts" / "checkpoint.pt")
+    extra = state["adversary"]
+    n = len(extra.pop("window_open"))
+    for key in [k for k in extra if k.startswith("window_")] + ["scoring", "cycle_tag"]:
+        del extra[key]
+    extra["cycle_min_headway_s"] = torch.full((n,), float("inf"), dtype=torch.float64)
+    extra["cycle_max_closing_mps"] = torch.zeros(n, dtype=torch.float64)
+    checkpoint.save(tmp_path / "parts" / "checkpoint.pt", state)
+    resumed = AttackRun(config, tmp_path / "parts")
+    assert resumed.run(progress=False)
+    assert resumed.rows() == whole.rows()

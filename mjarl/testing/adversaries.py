@@ -195,6 +195,8 @@ class CycleAdversary(SteppedAdversary):
 
     WINDOW_CLOSING_DECEL_MPS2 = 0.5
     DANGER_DECEL_MPS2 = 4.0
+    learns_from_scores = False
+    """Whether the scores change what the method does (then a checkpoint scored otherwise cannot resume)."""
 
     def __init__(self, arena: Arena, seed: int) -> None:
         n = arena.num_worlds
@@ -290,14 +292,16 @@ class CycleAdversary(SteppedAdversary):
         }
 
     def _load_extra_state(self, state: dict) -> None:
-        if state.get("scoring") != SCORING_WINDOW:
+        self.machine.load_state_dict({k: _unpack_array(v) for k, v in state["machine"].items()})
+        if state.get("scoring") == SCORING_WINDOW:
+            for name in _WINDOW_STATE:
+                setattr(self, name, _unpack_array(state[name]))
+        elif self.learns_from_scores:
             raise AdversaryError(
                 f"this {self.name} checkpoint scores each cycle until its own end (mjarl 0.3.0 and earlier); "
                 "this version scores its aftermath too and cannot resume it: run in a new folder"
             )
-        self.machine.load_state_dict({k: _unpack_array(v) for k, v in state["machine"].items()})
-        for name in _WINDOW_STATE:
-            setattr(self, name, _unpack_array(state[name]))
+        # else: 0.3's scores, which this method never acted on, are dropped; its windows open afresh
 
 
 COLLISION_SCORE = -1e3
@@ -443,6 +447,7 @@ class StrongAdversary(CycleAdversary):
     replayed, perturbed, part of the time."""
 
     name = "strong"
+    learns_from_scores = True
 
     def __init__(self, arena: Arena, seed: int, config: StrongConfig = StrongConfig()) -> None:
         self.config = config
