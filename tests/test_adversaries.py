@@ -15,9 +15,10 @@ from mjarl.cli import main
 from mjarl.errors import MjarlError
 from mjarl.files import RunFolderError
 from mjarl.sim.spec import LEGACY_PHYSICS
-from mjarl.testing import adversaries
+from mjarl.testing import methods
 from mjarl.testing.attack import AttackConfig, AttackRun
 from mjarl.testing.cases import Case, replay
+from mjarl.testing.methods.strong import StrongConfig
 from mjarl.testing.records import COLUMNS, FOLLOWER_COLUMNS
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -43,9 +44,9 @@ def _followers_clean(rows, new_from=0):
 
 
 def test_the_method_list_names_every_method_once():
-    assert list(adversaries.ADVERSARIES) == ["paper", "random", "scripted", "cem", "strong"]
-    assert set(adversaries.DESCRIPTIONS) == set(adversaries.ADVERSARIES)
-    assert adversaries.DEFAULT == "strong"
+    assert list(methods.names()) == ["paper", "random", "scripted", "cem", "strong"]
+    assert set(methods.descriptions()) == set(methods.names())
+    assert methods.DEFAULT == "strong"
 
 
 @pytest.mark.parametrize("method", ["random", "scripted", "cem", "strong"])
@@ -96,7 +97,7 @@ def test_unknown_methods_and_bad_budgets_are_refused(tmp_path, capsys):
 def test_adversaries_lists_every_method(capsys):
     assert main(["adversaries"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert [line.split()[0] for line in lines] == list(adversaries.ADVERSARIES)
+    assert [line.split()[0] for line in lines] == list(methods.names())
 
 
 @pytest.mark.parametrize(("follower", "friction"), [("reaction_delay", 0.4), ("acc_iso15622", 1.0)])
@@ -151,7 +152,7 @@ def _strong_on(follower="acc_iso15622", worlds=4, seed=0):
 
     spec = AttackConfig(follower=follower, lead_speed_mps=(12.0, 30.0), worlds=worlds, episode_s=300.0).spec()
     arena = Arena(spec, worlds, seed=seed)
-    return arena, adversaries.make("strong", arena, seed)
+    return arena, methods.make("strong", arena, seed)
 
 
 def test_strong_drives_each_drawn_manoeuvre_for_its_repeats_and_scores_them_together():
@@ -188,27 +189,27 @@ def test_a_strong_checkpoint_of_mjarl_0_3_is_refused_with_a_clear_error():
     state = strong.state_dict()
     strong.load_state_dict(state)  # today's own checkpoint loads
     del state["scoring"]  # what a 0.3.0 checkpoint lacks
-    with pytest.raises(adversaries.AdversaryError, match="cannot resume it: run in a new folder"):
+    with pytest.raises(methods.AdversaryError, match="cannot resume it: run in a new folder"):
         strong.load_state_dict(state)
 
 
 def test_strong_config_refuses_non_positive_repeats():
     for bad in (0, -1, 1.5):
-        with pytest.raises(adversaries.AdversaryError, match="repeats must be a positive integer"):
-            adversaries.StrongConfig(repeats=bad)
+        with pytest.raises(methods.AdversaryError, match="repeats must be a positive integer"):
+            StrongConfig(repeats=bad)
 
 
 def test_a_strong_run_folder_of_mjarl_0_3_is_refused_naming_the_version(tmp_path):
     config = AttackConfig(follower="acc_iso15622", episodes=2, worlds=2, episode_s=20.0, adversary="strong")
-    card = config.card(None)
-    assert card["adversary_version"] == adversaries.VERSIONS["strong"]
+    card = config.card()
+    assert card["adversary_version"] == methods.get("strong").version
     del card["adversary_version"]  # the card mjarl 0.3 wrote
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "config.json").write_text(json.dumps(card))
     with pytest.raises(RunFolderError, match=r"adversary_version \(folder: v3 or earlier .*asked: strong v4\)"):
         AttackRun(config, tmp_path / "run")
     other = AttackConfig(follower="acc_iso15622", episodes=2, worlds=2, episode_s=20.0, adversary="scripted")
-    assert "adversary_version" not in other.card(None)  # unchanged methods keep the cards they wrote
+    assert "adversary_version" not in other.card()  # unchanged methods keep the cards they wrote
 
 
 def test_a_scripted_run_interrupted_under_mjarl_0_3_resumes_to_its_uninterrupted_rows(tmp_path):

@@ -12,7 +12,7 @@ def test_recorded_steps_resimulate_the_attack_runs_physics_exactly(tmp_path):
     recording = layers.recording
     for _ in range(2):
         layers.e()  # two rollouts, recorded
-    assert len(recording) == 2 * layers.run.adversary.learner.config.n_steps
+    assert len(recording) == 2 * layers.run.adversary.steps_per_collect
     worlds = Arena(bench._spec(), 3, seed=0).worlds
     checked = 0
     for k in range(len(recording) - 1):

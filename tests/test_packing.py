@@ -126,7 +126,7 @@ def test_packed_paper_learners_equal_learners_alone_bit_for_bit(tmp_path):
         for run in alone:
             run.collect()
     for i, run in enumerate(alone):
-        packed, own = pack.adversaries[i].state_dict()["agent"], run.adversary.state_dict()["agent"]
+        packed, own = pack.adversaries.members[i].state_dict()["agent"], run.adversary.state_dict()["agent"]
         assert packed.keys() == own.keys()
         for key in packed:
             a, b = packed[key], own[key]

@@ -273,9 +273,9 @@ def _follower_trouble(rows: list[dict]) -> str:
 
 
 def _cmd_adversaries(args) -> int:
-    from mjarl.testing import adversaries
+    from mjarl.testing import methods
 
-    for name, text in adversaries.DESCRIPTIONS.items():
+    for name, text in methods.descriptions().items():
         print(f"{name:<10} {text}")
     return 0
 
@@ -717,10 +717,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd_train_follower)
     p = sub.add_parser("attack", help="an adversary drives the lead against a follower; every collision is a case")
-    from mjarl.testing import adversaries
+    from mjarl.testing import methods
     from mjarl.testing.attack import AttackConfig
 
-    options.add(p, AttackConfig, "adversary", metavar="|".join(adversaries.ADVERSARIES))
+    options.add(p, AttackConfig, "adversary", metavar="|".join(methods.names()))
     options.add(p, AttackConfig, "follower")
     options.add(p, AttackConfig, "lead_speed_mps", "--lead-speed", nargs=2, type=float, metavar=("VMIN", "VMAX"))
     options.add(p, AttackConfig, "episodes")
@@ -753,7 +753,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cases", nargs="+", metavar="PATH",
                    help="case files, or folders of them (*.json, searched recursively)")
     options.add(p, GateConfig, "episodes")
-    options.add(p, GateConfig, "adversary", metavar="|".join(adversaries.ADVERSARIES))
+    options.add(p, GateConfig, "adversary", metavar="|".join(methods.names()))
     options.add(p, GateConfig, "lead_speed_mps", "--lead-speed", nargs=2, type=float, metavar=("VMIN", "VMAX"))
     options.add(p, GateConfig, "worlds")
     options.add(p, GateConfig, "episode_s", "--episode-seconds")

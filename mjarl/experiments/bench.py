@@ -34,6 +34,7 @@ from mjarl.nn import stacked
 from mjarl.sim.core import WorldBatch
 from mjarl.sim.spec import LEGACY_PHYSICS
 from mjarl.sim.vehicle import UD_ACCEL_CMD, load_highway
+from mjarl.testing import methods
 
 FOLLOWER = "il"
 
@@ -82,7 +83,8 @@ class _Layers:
         from mjarl.testing.attack import AttackConfig, AttackRun
 
         self.n = n
-        config = AttackConfig(follower=FOLLOWER, worlds=n, episodes=10**9, checkpoint_every=10**9, adversary="paper")
+        config = AttackConfig(follower=FOLLOWER, worlds=n, episodes=10**9, checkpoint_every=10**9,
+                              adversary=methods.reference().name)
         self.run = AttackRun(config, out, nthread=nthread)
         self.recording = Recording()
         self.run.collect()  # allocations
@@ -207,9 +209,9 @@ def _rss_mib() -> float:
         return 0.0
 
 
-def grid(learners: int = 16, worlds: int = 16, seconds: float = 20.0, adversary: str = "paper"):
+def grid(learners: int = 16, worlds: int = 16, seconds: float = 20.0, adversary: str | None = None):
     """`mjarl bench --grid`: the grid's real workload (`learners` attack runs of `worlds` worlds each, the
-    `paper` adversary by default, followers il and rl in turn, the paper's four ranges in turn) in two
+    paper's method by default, followers il and rl in turn, the paper's four ranges in turn) in two
     configurations, measured in interleaved rounds on one core: every run alone on a Batch of its own with
     the legacy physics (5 ms, locking brakes: how campaigns ran before mjarl 0.3), and the runs packed
     into one Batch with the default physics (40 ms, anti-lock brakes); between them, the runs packed with
@@ -224,10 +226,12 @@ def grid(learners: int = 16, worlds: int = 16, seconds: float = 20.0, adversary:
     torch.set_num_threads(1)
     spec = _spec()
     configs = [AttackConfig(follower=("il", "rl")[i % 2], lead_speed_mps=PAPER_SPEED_RANGES[(i // 2) % 4], seed=i,
-                            episodes=10**9, worlds=worlds, checkpoint_every=10**9, adversary=adversary)
+                            episodes=10**9, worlds=worlds, checkpoint_every=10**9,
+                            adversary=adversary or methods.reference().name)
                for i in range(learners)]
     legacy = [dataclasses.replace(c, physics=LEGACY_PHYSICS) for c in configs]
-    yield (f"mjarl bench --grid: {os.cpu_count()} cores, mujoco {mujoco.__version__}, {learners} `{adversary}` runs "
+    yield (f"mjarl bench --grid: {os.cpu_count()} cores, mujoco {mujoco.__version__}, "
+           f"{learners} `{configs[0].adversary}` runs "
            f"of {worlds} worlds, episodes of {spec.episode_s:g} s, one core; interleaved rounds, ~{seconds:g} s")
     keys = ("alone", "packed_legacy", "packed")
     with tempfile.TemporaryDirectory() as tmp:
@@ -294,6 +298,4 @@ def _timed(step, seconds: dict, key: str, counting: list):
 
 def _collect_steps(run) -> int:
     """Control steps one collect of a run takes in each world."""
-    from mjarl.testing.adversaries import CHUNK_STEPS
-
-    return run.adversary.learners.config.n_steps if run.config.adversary == "paper" else CHUNK_STEPS
+    return run.adversary.steps_per_collect

@@ -22,6 +22,7 @@ from mjarl import files
 from mjarl.agents.followers import file_name
 from mjarl.errors import ConfigError
 from mjarl.sim.spec import CARD_ABSENT_MEANS, DEFAULT_PHYSICS, card_fields
+from mjarl.testing import methods
 from mjarl.workers import WORKER_BYTES, bound_jobs, check_jobs, check_memory, die_with_parent, run_bytes
 
 if TYPE_CHECKING:
@@ -48,12 +49,15 @@ class CampaignConfig:
     """Episode length, s."""
     actor_lr: float = 1e-4
     """The `paper` adversary's actor learning rate (Table I: 1e-4)."""
-    adversaries: tuple[str, ...] = ("paper",)
-    """Attack methods, one run per method and cell (`mjarl adversaries` lists them)."""
+    adversaries: tuple[str, ...] = (methods.reference().name,)
+    """Attack methods, one run per method and cell (`mjarl adversaries` lists them); the paper's own."""
     stop_at_first_collision: bool = False
     """End each run at its first collision (time-to-first-collision studies such as `mjarl power`)."""
     physics: str = DEFAULT_PHYSICS
     """The runs' physics setting (`mjarl.sim.spec.PHYSICS`); a card without it ran with LEGACY_PHYSICS."""
+    settings: dict = dataclasses.field(default_factory=dict)
+    """{method: {field: value}}: settings of the attack methods that differ from their defaults
+    (`AttackConfig.settings`; the CLI's `--method-set METHOD.FIELD=VALUE`)."""
 
     def __post_init__(self):
         from mjarl.agents.followers import name_of
@@ -68,7 +72,13 @@ class CampaignConfig:
         object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
         if not (self.followers and self.lead_speeds_mps and self.seeds and self.adversaries):
             raise ConfigError("a campaign needs at least one follower, speed range, seed and adversary")
-        self.cells()  # validates every cell
+        unused = sorted(set(self.settings) - set(self.adversaries)) if isinstance(self.settings, dict) else None
+        if unused is None or unused:
+            raise ConfigError(f"settings must be {{method: {{field: value}}}} for the campaign's methods "
+                              f"{list(self.adversaries)}, got {self.settings!r}")
+        cells = self.cells()  # validates every cell
+        given = {c.adversary: c.settings for c in cells if c.settings}  # defaults given are no setting
+        object.__setattr__(self, "settings", methods.Settings(given))
 
     def check_followers(self) -> None:
         """Load every follower once, so that a name that resolves to none (or a file that does not load)
@@ -85,13 +95,15 @@ class CampaignConfig:
 
         return [AttackConfig(follower=f, lead_speed_mps=v, episodes=self.episodes, seed=s, worlds=self.worlds,
                              episode_s=self.episode_s, actor_lr=self.actor_lr, adversary=a,
-                             stop_at_first_collision=self.stop_at_first_collision, physics=self.physics)
+                             stop_at_first_collision=self.stop_at_first_collision, physics=self.physics,
+                             settings=self.settings.get(a, {}))
                 for f in self.followers for v in self.lead_speeds_mps for a in self.adversaries for s in self.seeds]
 
     def card(self) -> dict:
-        """The campaign folder's card; a `paper`-only grid's is the one mjarl 0.1.0 wrote, so it resumes."""
+        """The campaign folder's card; a grid of only the paper's method has the one mjarl 0.1.0 wrote, so
+        it resumes."""
         fields = dataclasses.asdict(self)
-        if self.adversaries == ("paper",):
+        if self.adversaries == (methods.reference().name,):
             fields.pop("adversaries")
         if not self.stop_at_first_collision:
             fields.pop("stop_at_first_collision")
@@ -104,17 +116,19 @@ PRESETS = {
     # strong one side by side, against the shipped RL follower and a zoo follower with a human reaction
     # time, in the paper's widest range; 60 s episodes, so that 48 episodes are 0.8 simulated hours a run.
     "quick": CampaignConfig(followers=("rl", "reaction_delay"), lead_speeds_mps=((12.0, 35.0),), seeds=(0, 1, 2),
-                            episodes=48, worlds=16, episode_s=60.0, adversaries=("paper", "strong")),
+                            episodes=48, worlds=16, episode_s=60.0,
+                            adversaries=(methods.reference().name, methods.DEFAULT)),
 }
 
 
 def cell_dir(out: Path, cell) -> Path:
-    """Folder of one cell: <follower>/v<min>-<max>/seed<s> for `paper`, .../<adversary>/seed<s> otherwise
+    """Folder of one cell: <follower>/v<min>-<max>/seed<s> for the paper's method (the layout of mjarl 0.1.0),
+    .../<adversary>/seed<s> for the others
     (the follower's name made a safe folder name by `followers.file_name`)."""
     follower = file_name(cell.follower)
     lo, hi = cell.lead_speed_mps
     speeds = Path(out) / follower / f"v{lo:g}-{hi:g}"
-    return (speeds if cell.adversary == "paper" else speeds / cell.adversary) / f"seed{cell.seed}"
+    return (speeds if methods.get(cell.adversary).reference else speeds / cell.adversary) / f"seed{cell.seed}"
 
 
 _WORKER_STOP: list = []  # the StopSignals of this worker process (set by _init_worker), if any

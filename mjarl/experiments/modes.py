@@ -24,6 +24,7 @@ import numpy as np
 
 from mjarl import files
 from mjarl.errors import ConfigError
+from mjarl.testing import compat
 from mjarl.testing.analysis import CaseDiverged, analyse
 from mjarl.testing.cases import FORMAT as CASE_FORMAT
 from mjarl.testing.cases import Case, CaseError
@@ -79,7 +80,7 @@ def run_info(case_path: Path, case: Case) -> dict:
     config = case_path.parent.parent / "config.json"
     if case_path.parent.name == "cases" and config.is_file():
         c = json.loads(config.read_text())
-        return {"follower": c["follower"], "adversary": c.get("adversary", "paper"),
+        return {"follower": c["follower"], "adversary": compat.method_of_card(c),
                 "lead_speed_mps": list(c["lead_speed_mps"]), "seed": c["seed"], "run": str(case_path.parent.parent)}
     return {"follower": case.follower, "adversary": None, "lead_speed_mps": list(case.spec.lead_speed_mps),
             "seed": case.seed, "run": str(case_path.parent)}

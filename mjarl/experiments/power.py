@@ -26,13 +26,14 @@ from mjarl import files
 from mjarl.experiments import report
 from mjarl.experiments.campaign import PAPER_SPEED_RANGES, CampaignConfig, check_inputs, run_campaign
 from mjarl.sim.spec import CARD_ABSENT_MEANS, DEFAULT_PHYSICS, card_fields
+from mjarl.testing import methods
 from mjarl.testing.records import lowest_headway
 
 if TYPE_CHECKING:
     from mjarl.testing.attack import StopSignals
 
 ZOO_FOLLOWERS = ("il_flaw", "acc_iso15622", "reaction_delay", "friction_blind_aeb", "idm", "il_naturalistic")
-METHODS = ("paper", "random", "scripted", "cem", "strong")
+METHODS = methods.names()
 BOOTSTRAP_RESAMPLES = 2000
 COMMAND_FILE = "power_command.txt"
 

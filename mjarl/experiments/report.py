@@ -17,6 +17,7 @@ import numpy as np
 from mjarl import files
 from mjarl.agents.followers import file_name
 from mjarl.sim.spec import LEGACY_PHYSICS, card_entry
+from mjarl.testing import compat, methods
 
 PAPER_TABLE_II = {
     "il": {(17, 30): 486.6, (12, 35): 644.0, (12, 30): 799.6, (17, 35): 315.2},
@@ -67,7 +68,7 @@ def load_cells(out: Path) -> list[dict]:
         cells.append(
             {
                 "follower": config["follower"],
-                "adversary": config.get("adversary", "paper"),
+                "adversary": compat.method_of_card(config),
                 "speed": tuple(config["lead_speed_mps"]),
                 "seed": config["seed"],
                 "episodes": config["episodes"],
@@ -97,7 +98,8 @@ def group(cells: list[dict]) -> dict:
 def _paper_value(table: dict, runs: list[dict], speed: tuple[float, float]) -> float | None:
     """The paper's number for these runs, if they are the paper's experiment (its follower names, its
     adversary, its speed ranges)."""
-    if runs[0]["adversary"] != "paper":
+    method = methods.METHODS.get(runs[0]["adversary"])
+    if method is None or not method.reference:
         return None
     return table.get(runs[0]["follower"], {}).get(_paper_key(speed))
 

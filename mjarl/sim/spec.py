@@ -28,7 +28,7 @@ earlier run (locking brakes, 8 steps of 5 ms). Both pass tests/test_physics.py."
 DEFAULT_PHYSICS = "abs_40ms"
 LEGACY_PHYSICS = "locking_5ms"
 """What a run folder, campaign or benchmark card without a "physics" entry ran with."""
-CARD_ABSENT_MEANS = {"physics": LEGACY_PHYSICS}
+CARD_ABSENT_MEANS = {"physics": LEGACY_PHYSICS, "settings": {}}
 """Card entries added later, and what a card without them ran with (`mjarl.files.claim` names them when it
 refuses a folder). Cards leave such an entry out when it has that value (`card_fields`), so that the
 cards of folders written before are the cards their runs would write today."""

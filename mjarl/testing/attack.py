@@ -1,4 +1,4 @@
-"""Attack runs: an adversary (`mjarl.testing.adversaries`) drives the lead car against a follower under
+"""Attack runs: an adversary (an attack method of `mjarl.testing.methods`) drives the lead car against a follower under
 test, episode after episode, writing one row per episode and one case file per collision.
 
 Episodes run in `worlds` parallel worlds on the batched core, all driven by one adversary. Episode indices
@@ -26,7 +26,6 @@ import torch
 from mjarl import files
 from mjarl.episodes.arena import Arena
 from mjarl.errors import ConfigError
-from mjarl.learn.a2c import A2CConfig
 from mjarl.sim import tasks
 from mjarl.sim.core import check_world_count
 from mjarl.sim.spec import (
@@ -38,7 +37,7 @@ from mjarl.sim.spec import (
     check_physics,
     is_number,
 )
-from mjarl.testing import adversaries, checkpoint
+from mjarl.testing import checkpoint, compat, methods
 from mjarl.testing.outputs import RunOutputs
 from mjarl.testing.records import COLUMNS, EpisodeRecorder, FinishedEpisode
 from mjarl.workers import check_memory, run_bytes
@@ -117,8 +116,8 @@ class AttackConfig:
     actor_lr: float = 1e-4
     """The `paper` adversary's actor learning rate (Table I: 1e-4). With `worlds` parallel episodes
     feeding one learner, a run makes `worlds` times fewer updates per simulated step than the paper's."""
-    adversary: str = "strong"
-    """Attack method (`mjarl adversaries` lists them; `paper` is the paper's Table I A2C)."""
+    adversary: str = methods.DEFAULT
+    """Attack method (`mjarl adversaries` lists them; `mjarl.testing.methods`)."""
     stop_at_first_collision: bool = False
     """End the run after the episode of its first collision (for time-to-first-collision studies)."""
     friction: float | None = None
@@ -126,6 +125,9 @@ class AttackConfig:
     physics: str = DEFAULT_PHYSICS
     """The physics setting (`mjarl.sim.spec.PHYSICS`): anti-lock brakes at 40 ms steps, or the locking
     brakes at 5 ms of every run before mjarl 0.3 (a folder whose card has no "physics" ran with those)."""
+    settings: dict = dataclasses.field(default_factory=dict)
+    """The attack method's settings that differ from its defaults, {field: value} (`mjarl adversaries
+    --settings` lists them; the CLI's `--method-set METHOD.FIELD=VALUE`). Recorded in the run card."""
 
     def __post_init__(self):
         from mjarl.agents.followers import name_of
@@ -146,7 +148,12 @@ class AttackConfig:
         check_world_count(self.worlds, "worlds")
         if not (is_number(self.actor_lr) and 0 < self.actor_lr <= 1):
             raise ConfigError(f"actor_lr must be in (0, 1], got {self.actor_lr!r}")
-        adversaries.check_name(self.adversary)
+        method = methods.get(self.adversary)
+        if not isinstance(self.settings, dict):
+            raise ConfigError(f"settings must be a mapping of field to value, got {self.settings!r}")
+        given = dataclasses.asdict(method.settings_of(self.settings, self))
+        changed = method.overrides_of(given)
+        object.__setattr__(self, "settings", methods.Settings((k, v) for k, v in changed.items() if k in self.settings))
         check_physics(self.physics)
         if self.friction is not None:
             grid = tasks.get_spec("highway", "attack_17_30").friction_values
@@ -172,20 +179,20 @@ class AttackConfig:
             **extra,
         )
 
-    def card(self, a2c: A2CConfig) -> dict:
-        """The run folder's config card. A `paper` run's card is the one mjarl 0.1.0 wrote, so that its
-        folders resume; other methods name themselves."""
+    def method_settings(self):
+        """The attack method's settings instance for this run (its `Method.settings` dataclass)."""
+        return methods.get(self.adversary).settings_of(self.settings, self)
+
+    def card(self) -> dict:
+        """The run folder's config card: the method's own (`Method.card`), or the fields, the method's
+        settings that differ from its defaults and its `adversary_version`."""
+        method = methods.get(self.adversary)
         fields = card_fields(dataclasses.asdict(self))
-        if self.adversary == "paper":
-            fields.pop("adversary")
-            for key in ("stop_at_first_collision", "friction"):  # fields added since, at their defaults
-                if not fields[key]:
-                    fields.pop(key)
-            return {"kind": "attack", **fields, "a2c": dataclasses.asdict(a2c),
-                    "adversary_version": adversaries.VERSIONS["paper"]}
+        if method.card is not None:
+            return method.card(fields, self.method_settings())
         fields.pop("actor_lr")
-        if self.adversary in adversaries.VERSIONS:
-            fields["adversary_version"] = adversaries.VERSIONS[self.adversary]
+        if method.version is not None:
+            fields["adversary_version"] = method.version
         return {"kind": "attack", **fields}
 
 
@@ -196,10 +203,9 @@ class AttackRun:
         self,
         config: AttackConfig,
         out: Path,
-        a2c: A2CConfig | None = None,
         rerun_every: int | None = None,
         nthread: int = 1,
-        packed: tuple[Arena, adversaries.Adversary] | None = None,
+        packed: tuple[Arena, methods.Adversary] | None = None,
     ) -> None:
         """`rerun_every`: write a Rerun recording (out/rerun/episode_N.rrd) of every collision episode, and
         of every episode whose index is a multiple of it if it is > 0 (0: collisions only; None: none).
@@ -208,7 +214,6 @@ class AttackRun:
         if rerun_every is not None and not (isinstance(rerun_every, int) and rerun_every >= 0):
             raise ConfigError(f"rerun_every must be a non-negative integer, got {rerun_every!r}")
         self.config, self.out, self.rerun_every = config, Path(out), rerun_every
-        a2c = a2c or A2CConfig(actor_lr=config.actor_lr)
         self.spec = config.spec()  # everything that can refuse the run does so before the folder is touched
         if packed is None:  # a pack's memory is checked for the whole pack (mjarl.experiments.campaign)
             check_memory(run_bytes(config.worlds, self.spec.episode_steps), f"a run of {config.worlds} worlds")
@@ -216,15 +221,15 @@ class AttackRun:
             self.arena, self.adversary = packed
         else:
             self.arena = Arena(self.spec, config.worlds, seed=config.seed, nthread=nthread)
-            self.adversary = adversaries.make(config.adversary, self.arena, config.seed, a2c)
+            self.adversary = methods.make(config.adversary, self.arena, config.seed, config.method_settings())
         self.recorder = EpisodeRecorder(self.arena, config.episodes, config.seed, with_cases_of=self._wants_case)
         self.follower_name = self.recorder.follower_name
         self.lock = files.FolderLock(self.out)  # one writer per folder, held while this run lives
-        checkpoint.refuse_0_1_folder_for_another_method(self.out, config.adversary)
-        absent = {"adversary_version": adversaries.VERSIONS_ABSENT_MEAN[config.adversary]} if (
-            config.adversary in adversaries.VERSIONS_ABSENT_MEAN) else {}
+        compat.refuse_0_1_folder_for_another_method(self.out, config.adversary)
+        was = methods.get(config.adversary).version_absent_means
+        absent = {"adversary_version": was} if was else {}
         # more episodes extend a run (a finished one too); fewer are refused
-        files.claim(self.out, config.card(a2c), absent_means={**CARD_ABSENT_MEANS, **absent}, growable=("episodes",))
+        files.claim(self.out, config.card(), absent_means={**CARD_ABSENT_MEANS, **absent}, growable=("episodes",))
         self.outputs = RunOutputs(self.out)
         self.finished = self.updates = self.collisions = 0
         self.first_collision: int | None = None
@@ -275,34 +280,9 @@ class AttackRun:
         """Run until `done` (True), or stop after `stop_after` collects as an interruption would (False;
         the folder resumes). `should_stop` (e.g. a `StopSignals`) is asked after every collect: once it
         says yes, the run checkpoints at once and returns False."""
-        from tqdm import tqdm
-
-        torch.set_num_threads(1)
         cfg = self.config
-        bar = tqdm(
-            total=cfg.episodes,
-            initial=self.finished,
-            unit="episode",
-            disable=not progress,
-            desc=f"attack {cfg.adversary} vs {self.follower_name} v_lead {list(cfg.lead_speed_mps)}",
-        )
-        first = self.updates
-        try:
-            while not self.done:
-                before = self.finished
-                self.collect()
-                bar.update(self.finished - before)
-                bar.set_postfix(collisions=self.collisions, refresh=False)
-                if self.updates % cfg.checkpoint_every == 0 or self.done:
-                    self._save_checkpoint()
-                    if stop_after is not None and self.updates - first >= stop_after and not self.done:
-                        return False
-                if should_stop is not None and should_stop() and not self.done:
-                    self._save_checkpoint()
-                    return False
-        finally:
-            bar.close()
-        return True
+        desc = f"attack {cfg.adversary} vs {self.follower_name} v_lead {list(cfg.lead_speed_mps)}"
+        return run_until_done([self], self.collect, desc, progress, stop_after, should_stop)
 
     def rows(self) -> list[dict]:
         """The episode rows written so far, in the order episodes finished."""
@@ -338,6 +318,40 @@ class AttackRun:
             self._write(episode)
         hits = [int(row["episode"]) for row in self.rows() if row["collision"] == "1"]
         self.collisions, self.first_collision = len(hits), min(hits) if hits else None
+
+
+def run_until_done(runs: list[AttackRun], collect: Callable[[], None], desc: str, progress: bool = True,
+                   stop_after: int | None = None, should_stop: Callable[[], bool] | None = None) -> bool:
+    """The loop of every attack run, alone or packed (`collect()` advances every run not done by one
+    collect): until all are done (True), or until `stop_after` collects or `should_stop()`, when each
+    run checkpoints at once (False; every folder resumes)."""
+    from tqdm import tqdm
+
+    torch.set_num_threads(1)
+
+    def counted() -> int:
+        return sum(min(r.finished, r.config.episodes) for r in runs)
+
+    bar = tqdm(total=sum(r.config.episodes for r in runs), initial=counted(), unit="episode",
+               disable=not progress, desc=desc)
+    collects = 0
+    try:
+        while not all(run.done for run in runs):
+            before, active = counted(), [not run.done for run in runs]
+            collect()
+            collects += 1
+            bar.update(counted() - before)
+            bar.set_postfix(collisions=sum(r.collisions for r in runs), refresh=False)
+            stopping = (should_stop is not None and should_stop()) or (
+                stop_after is not None and collects >= stop_after)
+            for run, was_active in zip(runs, active, strict=True):
+                if was_active:
+                    run.after_collect(stop_requested=stopping)
+            if stopping and not all(run.done for run in runs):
+                return False
+    finally:
+        bar.close()
+    return True
 
 
 WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO, errno.EROFS, errno.EACCES,

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from mjarl.errors import ConfigError, MjarlError
+from mjarl.testing import methods
 
 if TYPE_CHECKING:
     from mjarl.testing.attack import AttackConfig
@@ -31,7 +32,7 @@ class GateConfig:
     """The follower under test (any name `mjarl.agents.followers.load` takes)."""
     cases: tuple[str, ...] = ()
     """Case files, or folders whose *.json files are cases (searched recursively)."""
-    adversary: str = "strong"
+    adversary: str = methods.DEFAULT
     """The attack method (`mjarl adversaries`)."""
     episodes: int = 32
     """The attack's budget: episodes to finish (0: replay only)."""

@@ -1,13 +1,12 @@
-"""Attack runs packed into one Batch: several runs (any seeds, ranges and followers; one attack method per
-pack kind) step in lockstep on the rows of one `mujoco.batch.Batch` (`ArenaPack`), and `paper` learners
-evaluate their networks stacked (`PackedA2C`).
+"""Attack runs packed into one Batch: several runs (any seeds, ranges and followers) step in lockstep on
+the rows of one `mujoco.batch.Batch` (`ArenaPack`). A method with a pack of its own (`Method.pack`:
+`paper`'s stacked learners) packs only with runs of itself and the same settings; every other method's
+adversaries step alone in lockstep (`methods.Lockstep`), any of them in one pack.
 
 Each run keeps its own folder, rows, cases and checkpoint, in the format of a run alone: a packed run's
-folder resumes packed or alone, and `mjarl report` and `mjarl replay` see no difference. Given the same
-lead commands, a run's physics and follower actions are those of the run alone bit for bit
-(tests/test_packing.py); stepped adversaries (`random`, `scripted`, `cem`, `strong`) act exactly as
-alone, so their packed runs are their runs alone; `paper` learners differ by float rounding in the
-stacked matmuls (docs/performance.md measures by how much).
+folder resumes packed or alone, and `mjarl report` and `mjarl replay` see no difference. A run packed
+computes the same bytes as alone (tests/test_packing.py), and alone and packed runs share one loop
+(`attack.run_until_done`).
 
     pack = AttackPack([(config_a, folder_a), (config_b, folder_b), ...])
     pack.run()
@@ -19,36 +18,46 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
-import torch
-
 from mjarl.episodes.arena import ArenaPack
 from mjarl.errors import ConfigError
-from mjarl.learn.a2c import A2CConfig
-from mjarl.testing import adversaries
-from mjarl.testing.attack import AttackConfig, AttackRun
+from mjarl.testing import methods
+from mjarl.testing.attack import AttackConfig, AttackRun, run_until_done
 
 MAX_PACK = 16
 """Runs per pack at most: 16 runs of 16 worlds fill a Batch of 256, where the closed loop already runs at
 about 0.9 of the physics rate (docs/performance.md); bigger packs gain little and cost memory."""
 
 
+LOCKSTEP = "lockstep"
+"""The pack kind of every method without a pack of its own."""
+
+
 def pack_kind(config: AttackConfig) -> str:
-    """Runs of one kind can share a pack: `paper` learners stack, every other method steps alone."""
-    return "paper" if config.adversary == "paper" else "stepped"
+    """Runs of one kind can share a pack: a method's own pack (`Method.pack`), or `LOCKSTEP`."""
+    method = methods.get(config.adversary)
+    return method.name if method.pack is not None else LOCKSTEP
+
+
+def _pack_key(config: AttackConfig) -> tuple:
+    """Runs with the same key can share a pack: a method's own pack needs the same worlds and settings."""
+    kind = pack_kind(config)
+    return (kind, config.worlds, None if kind == LOCKSTEP else config.method_settings())
 
 
 def check_packable(configs: list[AttackConfig]) -> None:
-    """The runs of one pack: one kind, one world count, one episode length, at most MAX_PACK."""
+    """The runs of one pack: one kind (and for a method's own pack, one world count and settings), at most
+    MAX_PACK."""
     if not configs:
         raise ConfigError("a pack needs at least one run")
     if len(configs) > MAX_PACK:
         raise ConfigError(f"a pack holds at most {MAX_PACK} runs, got {len(configs)}")
     kinds = {pack_kind(c) for c in configs}
     if len(kinds) > 1:
-        methods = sorted({c.adversary for c in configs})
-        raise ConfigError(f"`paper` runs pack only with `paper` runs, got methods {methods}")
-    if kinds == {"paper"} and len({(c.worlds, c.actor_lr) for c in configs}) > 1:
-        raise ConfigError("packed `paper` runs need the same worlds and actor_lr")
+        own = sorted(kinds - {LOCKSTEP})
+        raise ConfigError(f"runs of {', '.join(f'`{k}`' for k in own)} pack only with runs of the same method, "
+                          f"got methods {sorted({c.adversary for c in configs})}")
+    if kinds != {LOCKSTEP} and len({_pack_key(c) for c in configs}) > 1:
+        raise ConfigError(f"packed `{kinds.pop()}` runs need the same worlds and method settings (actor_lr too)")
 
 
 def plan(configs: list[AttackConfig], jobs: int, max_pack: int = MAX_PACK) -> list[list[int]]:
@@ -59,8 +68,7 @@ def plan(configs: list[AttackConfig], jobs: int, max_pack: int = MAX_PACK) -> li
         raise ConfigError(f"pack size must be an integer in [1, {MAX_PACK}], got {max_pack!r}")
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(configs):
-        key = (pack_kind(c), c.worlds, c.actor_lr if c.adversary == "paper" else None)
-        groups.setdefault(key, []).append(i)
+        groups.setdefault(_pack_key(c), []).append(i)
     workers = math.ceil(jobs / len(groups))  # per kind
     packs = []
     for members in groups.values():
@@ -74,24 +82,22 @@ def plan(configs: list[AttackConfig], jobs: int, max_pack: int = MAX_PACK) -> li
 class AttackPack:
     """Attack runs `runs` ([(config, folder), ...]) in one pack; see the module docstring."""
 
-    def __init__(self, runs: list[tuple[AttackConfig, Path]], a2c: A2CConfig | None = None,
-                 rerun_every: int | None = None, nthread: int = 1) -> None:
+    def __init__(self, runs: list[tuple[AttackConfig, Path]], rerun_every: int | None = None,
+                 nthread: int = 1) -> None:
         configs = [c for c, _ in runs]
         check_packable(configs)
-        specs = [c.spec() for c in configs]
         seeds = [c.seed for c in configs]
-        self.arenas = ArenaPack(specs, [c.worlds for c in configs], seeds, nthread=nthread)
-        paper = pack_kind(configs[0]) == "paper"
-        a2c = a2c or A2CConfig(actor_lr=configs[0].actor_lr)
-        members: list
-        if paper:
-            members = adversaries.packed_paper(self.arenas, seeds, a2c)
+        self.arenas = ArenaPack([c.spec() for c in configs], [c.worlds for c in configs], seeds, nthread=nthread)
+        method = methods.get(configs[0].adversary)
+        if method.pack is not None:
+            self.adversaries = method.pack(self.arenas, seeds, configs[0].method_settings())
         else:
-            members = [adversaries.make(c.adversary, arena, c.seed, a2c)
-                       for c, arena in zip(configs, self.arenas.arenas, strict=True)]
-        self.adversaries = members
-        self.runs = [AttackRun(config, out, a2c, rerun_every, packed=(arena, adversary))
-                     for (config, out), arena, adversary in zip(runs, self.arenas.arenas, members, strict=True)]
+            self.adversaries = methods.Lockstep(
+                [methods.make(c.adversary, arena, c.seed, c.method_settings())
+                 for c, arena in zip(configs, self.arenas.arenas, strict=True)], self.arenas)
+        self.runs = [AttackRun(config, out, rerun_every, packed=(arena, adversary))
+                     for (config, out), arena, adversary in zip(runs, self.arenas.arenas,
+                                                                self.adversaries.members, strict=True)]
 
     @property
     def done(self) -> bool:
@@ -101,8 +107,7 @@ class AttackPack:
         """One collect of every run not done; the others stand still."""
         active = [not run.done for run in self.runs]
         self.arenas.active[:] = active
-        adversaries.collect_packed(
-            self.adversaries, self.arenas,
+        self.adversaries.collect(
             [run._on_step if on else None for run, on in zip(self.runs, active, strict=True)],
             [run.recorder.on_reset if on else None for run, on in zip(self.runs, active, strict=True)],
         )
@@ -113,29 +118,5 @@ class AttackPack:
     def run(self, progress: bool = True, stop_after: int | None = None,
             should_stop: Callable[[], bool] | None = None) -> bool:
         """Run every run until done (True), or stop as `AttackRun.run` does (False; each folder resumes)."""
-        from tqdm import tqdm
-
-        torch.set_num_threads(1)
-        total = sum(run.config.episodes for run in self.runs)
-        bar = tqdm(total=total, initial=sum(min(r.finished, r.config.episodes) for r in self.runs),
-                   unit="episode", disable=not progress, desc=f"pack of {len(self.runs)} runs")
-        collects = 0
-        try:
-            while not self.done:
-                before = sum(min(r.finished, r.config.episodes) for r in self.runs)
-                active = [not run.done for run in self.runs]
-                self.collect()
-                collects += 1
-                bar.update(sum(min(r.finished, r.config.episodes) for r in self.runs) - before)
-                bar.set_postfix(collisions=sum(r.collisions for r in self.runs), refresh=False)
-                stopping = should_stop is not None and should_stop()
-                out_of_collects = stop_after is not None and collects >= stop_after
-                for run, was_active in zip(self.runs, active, strict=True):
-                    if was_active:
-                        run.after_collect(stop_requested=stopping or out_of_collects)
-                if (stopping or out_of_collects) and not self.done:
-                    return False
-        finally:
-            bar.close()
-        return True
-
+        return run_until_done(self.runs, self.collect, f"pack of {len(self.runs)} runs", progress, stop_after,
+                              should_stop)

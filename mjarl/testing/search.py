@@ -23,6 +23,8 @@ from mjarl.sim import tasks
 from mjarl.sim.core import EpisodeStart
 from mjarl.sim.spec import TaskSpec
 from mjarl.testing.cases import Case, follower_file, follower_identity, geometry_of, state_hash, versions
+from mjarl.testing.methods.danger import episode_score
+from mjarl.testing.methods.sampler import CrossEntropy
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,7 +134,7 @@ def _evaluate(arena: Arena, start: EpisodeStart, profiles: np.ndarray, segment_s
         if not running.any():
             break
     return _Outcomes(
-        score=np.where(hit_step > 0, -impact, min_th),
+        score=episode_score(hit_step > 0, impact, min_th),
         min_headway_s=min_th,
         collision_step=hit_step,
         impact_speed_mps=impact,
@@ -162,20 +164,18 @@ def search(config: SearchConfig, progress: bool = True) -> SearchResult:
         speed_mps=np.full(n, config.start_speed_mps),
         gap_m=np.full(n, config.start_headway_s * config.start_speed_mps),
     )
-    mean, std = np.full(segments, (low + high) / 2), np.full(segments, (high - low) / 2)
-    n_elite = max(1, int(round(config.elite * n)))
+    sampler = CrossEntropy(np.full(segments, (low + high) / 2), np.full(segments, (high - low) / 2),
+                           elite_fraction=config.elite, min_std=config.min_std_mps2, refit_every=n)
     best = None  # (iteration, world, outcomes, profile) of the lowest score so far
     history = []
     bar = tqdm(range(config.iterations), desc=f"search {config.follower} mu {config.friction}", disable=not progress)
     for it in bar:
-        profiles = np.clip(rng.normal(mean, std, size=(n, segments)), low, high)
+        profiles = sampler.ask(rng, n, low, high)
         if best is not None:
             profiles[0] = best[3]  # keep the best so far (elitism): the curve never goes back up
         out = _evaluate(arena, start, profiles, segment_steps)
-        order = np.argsort(out.score)
-        elite = profiles[order[:n_elite]]
-        mean, std = elite.mean(axis=0), np.maximum(elite.std(axis=0), config.min_std_mps2)
-        r = order[0]
+        sampler.tell(profiles, out.score)
+        r = int(np.argmin(out.score))
         if best is None or out.score[r] <= best[2].score[best[1]]:
             best = (it, r, out, profiles[r].copy())
         it_best, r, out, profile = best

@@ -1,0 +1,156 @@
+"""What every attack method shares: the interface an attack run drives (`Adversary`), the base of the
+methods that choose an acceleration per control step (`SteppedAdversary`), the lockstep pack of such
+methods (`Lockstep`), and the conversion of their state to what a `weights_only` checkpoint holds."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from mjarl.agents.strategies import Limits
+from mjarl.episodes.arena import Arena, ArenaPack, Step
+from mjarl.errors import MjarlError
+
+OnStep = Callable[[Step, np.ndarray, "dict | None"], None]
+OnReset = Callable[[np.ndarray], None]
+
+
+class Adversary(Protocol):
+    """What an attack run needs of a method."""
+
+    name: str
+
+    def collect(self, on_step: OnStep | None = None, on_reset: OnReset | None = None) -> dict:
+        """Advance every world by a chunk of control steps, learning as it goes; see `mjarl.testing.methods`."""
+
+    def state_dict(self) -> dict:
+        """The whole state, as tensors, strings and numbers."""
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore `state_dict()`."""
+
+
+class Pack(Protocol):
+    """The adversaries of the runs of one pack, collecting together (`members[i]` drives arena i)."""
+
+    members: list
+
+    def collect(self, on_steps: list, on_resets: list) -> None:
+        """One collect of every active arena of the pack; `on_steps[i]`/`on_resets[i]` are run i's
+        callbacks (None for the inactive ones)."""
+
+
+CHUNK_STEPS = 20
+"""Control steps per `collect` of the stepped methods: the same 0.8 s as one A2C rollout, so that a
+checkpoint every K collects means the same simulated time for every method."""
+
+
+class AdversaryError(MjarlError):
+    """An unknown attack method or a bad setting of one."""
+
+
+def pack_state(value: object) -> object:
+    """numpy arrays -> tensors, generators -> JSON strings, recursively (for weights_only checkpoints)."""
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(value.copy())
+    if isinstance(value, np.random.Generator):
+        return json.dumps(value.bit_generator.state)
+    if isinstance(value, dict):
+        return {k: pack_state(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [pack_state(v) for v in value]
+    return value
+
+
+def unpack_array(value: torch.Tensor) -> np.ndarray:
+    return value.numpy().copy()
+
+
+def set_rng(rng: np.random.Generator, state: str) -> None:
+    rng.bit_generator.state = json.loads(state)
+
+
+class SteppedAdversary:
+    """Base of the methods that choose an acceleration per control step from the observation.
+
+    Subclasses implement `act(view) -> (N,) m/s^2`, `episodes_started(rows)` and may override
+    `observe(step, ended, view)` (after each step, before ended worlds restart) to learn."""
+
+    name = "stepped"
+    steps_per_collect = CHUNK_STEPS
+
+    def __init__(self, arena: Arena, seed: int) -> None:
+        spec = arena.spec
+        if spec.agent != "lead":
+            raise AdversaryError(f"an adversary drives the lead; task {spec.full_name} has agent={spec.agent!r}")
+        self.arena = arena
+        self.limits = Limits(spec.lead_speed_mps, spec.lead_accel_mps2, spec.control_timestep_s)
+        self.rng = np.random.default_rng(np.random.SeedSequence([seed, 0xADE]))
+        self._view = arena.reset().agent_vector()
+        self.episodes_started(np.arange(arena.num_worlds))
+
+    def act(self, view: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def episodes_started(self, rows: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def observe(self, step: Step, ended: np.ndarray, view: np.ndarray) -> None:
+        """Learn from one control step (default: nothing)."""
+
+    def collect(self, on_step: OnStep | None = None, on_reset: OnReset | None = None) -> dict:
+        """`CHUNK_STEPS` control steps in every world; see the module docstring."""
+        for _ in range(CHUNK_STEPS):
+            self.after_step(self.arena.step(self.act(self._view)), on_step, on_reset)
+        return {}
+
+    def after_step(self, step: Step, on_step: OnStep | None, on_reset: OnReset | None) -> None:
+        """Learn from a control step, report it, restart the ended worlds (`collect`'s loop body, which
+        `Lockstep` runs for each adversary of a pack)."""
+        ended = step.terminated | step.truncated
+        view = step.obs.agent_vector()
+        self.observe(step, ended, view)
+        if on_step is not None:
+            on_step(step, ended, None)
+        if ended.any():
+            rows = self.arena.reset_ended(ended)
+            view = self.arena.obs.agent_vector()
+            self.episodes_started(rows)
+            if on_reset is not None:
+                on_reset(rows)
+        self._view = view
+
+    def state_dict(self) -> dict:
+        return pack_state({"rng": self.rng, "view": self._view, **self._extra_state()})
+
+    def load_state_dict(self, state: dict) -> None:
+        set_rng(self.rng, state["rng"])
+        self._view = unpack_array(state["view"])
+        self._load_extra_state(state)
+
+    def _extra_state(self) -> dict:
+        return {}
+
+    def _load_extra_state(self, state: dict) -> None:
+        pass
+
+
+class Lockstep:
+    """Stepped adversaries, one per arena of `pack`, collecting together: `[a.collect(s, r) for ...]` with
+    one physics call per control step (the pack of every method without one of its own)."""
+
+    def __init__(self, members: list[SteppedAdversary], pack: ArenaPack) -> None:
+        self.members, self.pack = members, pack
+
+    def collect(self, on_steps: list, on_resets: list) -> None:
+        for _ in range(CHUNK_STEPS):
+            active = self.pack.active.copy()
+            steps = self.pack.step([a.act(a._view) if on else None
+                                    for a, on in zip(self.members, active, strict=True)])
+            for adversary, step, on_step, on_reset in zip(self.members, steps, on_steps, on_resets, strict=True):
+                if step is not None:
+                    adversary.after_step(step, on_step, on_reset)
