@@ -1,8 +1,8 @@
-"""The mildest crashing lead of every crashable zoo cell: each committed case of docs/zoo/cases_abs_40ms/
+"""The mildest crashing lead of every crashable zoo cell: each committed case of tests/data/zoo_cases_abs_40ms/
 (one per crash cell, docs/zoo.md) minimized by each objective, the original and the minimized side by side
 (peak deceleration, peak jerk, log-likelihood under the lead model), as a markdown table (docs/minimize.md).
 
-    python benchmarks/minimize_zoo.py --budget 40 --out docs/zoo/minimized
+    python benchmarks/minimize_zoo.py --budget 40 --out runs/zoo_minimized
 
 Writes OUT/<case>.min-<objective>.json (+ .png) for each milder case found, OUT/results.json and
 OUT/table.md; prints the table. Every minimized case is checked to replay bit for bit before it is written
@@ -37,13 +37,14 @@ def _fmt(fig: dict | None, key: str, digits: int) -> str:
 def main() -> None:
     """Minimize every case by every objective asked for; write the cases, results.json and table.md."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", nargs="+", default=sorted(str(p) for p in (ROOT / "docs/zoo/cases_abs_40ms").glob(
-        "*.json")), help="case files (default: the zoo's crash cells at abs_40ms)")
+    corpus = ROOT / "tests" / "data" / "zoo_cases_abs_40ms"
+    parser.add_argument("--cases", nargs="+", default=sorted(str(p) for p in corpus.glob("*.json")),
+                        help="case files (default: the zoo's crash cells at abs_40ms)")
     parser.add_argument("--objectives", nargs="+", default=list(minimize.OBJECTIVES), choices=minimize.OBJECTIVES,
                         help="objectives to minimize by (default all)")
     parser.add_argument("--budget", type=int, default=minimize.DEFAULT_BUDGET,
                         help="simulations per case and objective")
-    parser.add_argument("--out", default=str(ROOT / "docs/zoo/minimized"), help="folder for the minimized cases")
+    parser.add_argument("--out", default=str(ROOT / "runs/zoo_minimized"), help="folder for the minimized cases")
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -203,7 +203,7 @@ def test_bad_input_names_the_file(tmp_path, accelerating):
 
 
 def test_a_zoo_case_is_the_followers_fault_and_avoidable():
-    path = ROOT / "docs" / "zoo" / "cases" / "il_flaw_12_35.json"
+    path = ROOT / "tests" / "data" / "zoo_cases" / "il_flaw_12_35.json"
     a = analysis.analyse(Case.load(path), path)
     assert a["follower_at_fault"] and a["avoidable"]
     assert a["features"]["follower_accel_at_2s_mps2"] > -1.0  # the flaw: no braking as t_h falls through 2 s

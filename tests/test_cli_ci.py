@@ -13,7 +13,7 @@ import pytest
 from mjarl.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
-CORPUS = ROOT / "docs" / "zoo" / "cases_abs_40ms"
+CORPUS = ROOT / "tests" / "data" / "zoo_cases_abs_40ms"
 # strong vs reaction_delay at mu 0.4 in [12, 35]: collisions in the first 16 episodes of 120 s (5 s here)
 CRASHING = ["--follower", "reaction_delay", "--lead-speed", "12", "35", "--worlds", "16", "--episode-seconds", "120",
             "--episodes", "16", "--friction", "0.4", "--quiet"]
@@ -137,7 +137,7 @@ def test_gate_refuses_a_missing_corpus_and_no_work(tmp_path, capsys):
 
 
 def test_analyze_json_matches_its_analysis_file(tmp_path, capsys):
-    case = tmp_path / "case.json"  # analyze writes its analysis into the case: a copy, not the docs' file
+    case = tmp_path / "case.json"  # analyze writes its analysis into the case: a copy, not the committed file
     case.write_text((CORPUS / "reaction_delay_12_35.json").read_text())
     assert main(["analyze", str(case), "--out", str(tmp_path / "an"), "--no-media", "--quiet", "--json"]) == 0
     obj = _one_object(capsys)

@@ -128,7 +128,7 @@ def test_analyze_minimize_minimizes_each_modes_representative(tmp_path):
 
 
 def test_a_zoo_case_gets_a_milder_lead_that_replays_with_the_follower_at_fault():
-    case = Case.load(ROOT / "docs/zoo/cases_abs_40ms/reaction_delay_12_35.json")
+    case = Case.load(ROOT / "tests/data/zoo_cases_abs_40ms/reaction_delay_12_35.json")
     result = minimize.minimize(case, "peak-decel", budget=6)
     assert result.case is not None and result.after is not None
     assert result.after["peak_decel_mps2"] < result.before["peak_decel_mps2"] - 0.5

@@ -221,7 +221,7 @@ def test_an_analysis_of_format_1_stays_readable():
     from mjarl.testing import analysis
     from mjarl.testing.cases import Case
 
-    path = ROOT / "docs" / "analysis" / "cases" / "mode_1_reaction_delay_v12-35_strong_seed0_episode_000002.json"
+    path = ROOT / "tests" / "data" / "analysis_cases" / "mode_1_reaction_delay_v12-35_strong_seed0_episode_000002.json"
     case = Case.load(path)
     assert case.analysis["format"] == "mjarl-collision-analysis/1" and "plausibility" not in case.analysis
     assert analysis.is_current(case)

@@ -157,7 +157,7 @@ def test_a_moved_case_folder_replays_and_a_missing_follower_file_is_not_found(to
 
 def test_cases_from_before_keep_their_content_hash_and_replay_alone():
     root = Path(__file__).parent.parent
-    path = root / "docs" / "analysis" / "cases" / "mode_2_il_flaw_v12-35_scripted_seed4_episode_000004.json"
+    path = root / "tests" / "data" / "analysis_cases" / "mode_2_il_flaw_v12-35_scripted_seed4_episode_000004.json"
     case = Case.load(path)
     assert case.geometry is None and case.platform is None
     assert case.content_sha256() == json.loads(path.read_text())["analysis"]["case_sha256"]

@@ -137,7 +137,7 @@ def test_after_attack_with_a_named_file_its_cases_replay_without_a_flag_from_any
 
 
 def test_a_tampered_stored_analysis_is_recomputed_not_reported(tmp_path):
-    docs = Path(__file__).parent.parent / "docs" / "analysis" / "cases"
+    docs = Path(__file__).parent / "data" / "analysis_cases"
     source = docs / "mode_2_il_flaw_v12-35_scripted_seed4_episode_000004.json"
     case = Case.load(source)
     assert case.analysis is not None

@@ -25,8 +25,8 @@ from mjarl.testing.cases import Case, replay
 ROOT = Path(__file__).resolve().parents[1]
 # The ground truth's cases (locking_5ms, benchmarks/zoo_ground_truth.py) and those `strong` found at the default
 # physics (abs_40ms, docs/zoo.md).
-CASES = sorted((ROOT / "docs" / "zoo" / "cases").glob("*.json")) + sorted(
-    (ROOT / "docs" / "zoo" / "cases_abs_40ms").glob("*.json")
+CASES = sorted((ROOT / "tests" / "data" / "zoo_cases").glob("*.json")) + sorted(
+    (ROOT / "tests" / "data" / "zoo_cases_abs_40ms").glob("*.json")
 )
 STATEFUL = ["acc_iso15622", "reaction_delay", "friction_blind_aeb"]
 
@@ -294,7 +294,7 @@ def test_the_naturalistic_recipe_field_leaves_the_default_recipe_alone():
 
 
 def test_there_are_committed_zoo_cases():
-    assert CASES, "docs/zoo/cases/ holds the zoo's crash cases"
+    assert CASES, "tests/data/zoo_cases/ holds the zoo's crash cases"
     for path in CASES:
         follower = path.stem.rsplit("_", 2)[0]
         assert follower in zoo.ZOO, path.name

@@ -3,7 +3,7 @@ budget; it passes only if nothing collides. `mjarl gate` runs it and writes JUni
 replayed case and one for the attack, a failure carrying the collision's step and impact speed.
 
     from mjarl.testing.gate import GateConfig, run_gate
-    result = run_gate(GateConfig(follower="idm", cases=("docs/zoo/cases_abs_40ms",)))
+    result = run_gate(GateConfig(follower="idm", cases=("tests/data/zoo_cases_abs_40ms",)))
     result.passed, result.junit_xml()
 """
 
