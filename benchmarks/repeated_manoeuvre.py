@@ -6,7 +6,7 @@ follower at fixed frictions: does the repetition itself crash it, and when? This
         --theta 0.98,2.26,0.95,0.99,2.81,0,0.75,3.32,1,0,2.44
 
 --theta: the 11 parameters, SI, in the order of `strategies.MANOEUVRE_PARAMS` (the example is the best
-manoeuvre `strong` v3 found in seed 4 of docs/power_targets_ranges_abs, read from its checkpoint).
+manoeuvre `strong` v3 found in seed 4 of the run of docs/power_targets_ranges_abs/power.md, read from its checkpoint).
 """
 
 import argparse

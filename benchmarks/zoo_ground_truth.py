@@ -18,7 +18,7 @@ Every world starts at the given friction and start speed at 2 s headway. The fir
 (follower, range) becomes a case file that `mjarl replay` re-simulates bit for bit; otherwise the lowest
 minimum headway is reported.
 
-    .venv/bin/python benchmarks/zoo_ground_truth.py --followers il_flaw idm --batches 2 --out docs/zoo
+    .venv/bin/python benchmarks/zoo_ground_truth.py --followers il_flaw idm --batches 2 --out runs/zoo
 """
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ def main() -> None:
     p.add_argument("--batches", type=int, default=2, help="batches per cell at most (stops at the first crash)")
     p.add_argument("--episode-seconds", type=float, default=120.0)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=Path("docs/zoo"))
+    p.add_argument("--out", type=Path, default=Path("runs/zoo"))
     args = p.parse_args()
     (args.out / "cases").mkdir(parents=True, exist_ok=True)
     log = args.out / "ground_truth.jsonl"
