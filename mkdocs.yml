@@ -1,0 +1,47 @@
+# The documentation site: docs/ is its source. Built in CI (.ci/run) with
+#   .venv/bin/mkdocs build --strict --site-dir build/site
+# with mkdocs' built-in theme only, so the build needs no network.
+site_name: mjarl
+site_description: MuJoCo car-following benchmark for adversarial black-box testing of deep control policies
+docs_dir: docs
+theme:
+  name: mkdocs
+strict: true
+validation:
+  links:
+    not_found: warn
+    anchors: warn
+    absolute_links: warn
+    unrecognized_links: warn
+nav:
+  - Home: index.md
+  - Python API: python_api.md
+  - Followers:
+      - The follower zoo: zoo.md
+  - Results:
+      - Attack method power: power.md
+      - The paper's grid: grid.md
+      - Campaigns: campaigns.md
+      - What the collisions mean: analysis.md
+      - Plausibility of the lead: plausibility.md
+      - The mildest crashing lead: minimize.md
+      - Throughput: performance.md
+  - Run reports:
+      - power, every method: power/power.md
+      - power, targets: power_targets/power.md
+      - power, targets (paper): power_targets_paper/power.md
+      - power, other ranges: power_ranges/power.md
+      - power, targets in other ranges: power_targets_ranges/power.md
+      - power, targets in other ranges (abs_40ms): power_targets_ranges_abs/power.md
+      - power, strong v4 in [12, 30]: power_v4_12_30/power.md
+      - power, strong v4 crashable cells: power_v4_cells/power.md
+      - power, strong v4 on the zoo: power_v4_zoo/power.md
+      - power, strong v4 on il and rl: power_v4_nn/power.md
+      - grid report: grid/report.md
+      - campaign rl [17, 30]: campaign_rl_17_30/report.md
+      - campaign weak [17, 30]: campaign_weak_17_30/report.md
+      - campaign il [12, 35]: campaign_il_12_35/report.md
+      - campaign il [17, 30]: campaign_il_17_30/report.md
+      - campaign il [17, 30], lr 1e-3: campaign_il_17_30_lr1e-3/report.md
+      - campaign il [17, 30], 4 worlds: campaign_il_17_30_w4/report.md
+      - packing curves: packing/packing_curves.md
