@@ -3,6 +3,7 @@
 (peak deceleration, peak jerk, log-likelihood under the lead model), as a markdown table (docs/minimize.md).
 
     python benchmarks/minimize_zoo.py --budget 40 --out runs/zoo_minimized
+    python benchmarks/minimize_zoo.py --smoke     # one case, one objective, 2 simulations: that it runs
 
 Writes OUT/<case>.min-<objective>.json (+ .png) for each milder case found, OUT/results.json and
 OUT/table.md; prints the table. Every minimized case is checked to replay bit for bit before it is written
@@ -34,7 +35,7 @@ def _fmt(fig: dict | None, key: str, digits: int) -> str:
     return f"{fig[key]:.{digits}f}"
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     """Minimize every case by every objective asked for; write the cases, results.json and table.md."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     corpus = ROOT / "tests" / "data" / "zoo_cases_abs_40ms"
@@ -44,8 +45,11 @@ def main() -> None:
                         help="objectives to minimize by (default all)")
     parser.add_argument("--budget", type=int, default=minimize.DEFAULT_BUDGET,
                         help="simulations per case and objective")
-    parser.add_argument("--out", default=str(ROOT / "runs/zoo_minimized"), help="folder for the minimized cases")
-    args = parser.parse_args()
+    parser.add_argument("--out", default="runs/zoo_minimized", help="folder for the minimized cases")
+    parser.add_argument("--smoke", action="store_true", help="one case, one objective, 2 simulations (CI)")
+    args = parser.parse_args(argv)
+    if args.smoke:
+        args.cases, args.objectives, args.budget = args.cases[:1], args.objectives[:1], 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []

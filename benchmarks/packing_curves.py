@@ -33,7 +33,7 @@ def curves(folders, episodes, window):
     return np.array(returns), np.array(headways)
 
 
-def main():
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("runs/packing_curves"))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
@@ -43,10 +43,15 @@ def main():
     parser.add_argument("--follower", default="il")
     parser.add_argument("--lead-speeds", type=float, nargs=2, default=[12.0, 35.0])
     parser.add_argument("--physics", choices=list(PHYSICS), default=DEFAULT_PHYSICS)
-    args = parser.parse_args()
+    parser.add_argument("--worlds", type=int, default=AttackConfig.worlds, help="worlds per run")
+    parser.add_argument("--smoke", action="store_true", help="2 seeds x 2 episodes of 2 s against weak (CI)")
+    args = parser.parse_args(argv)
+    if args.smoke:
+        args.seeds, args.episodes, args.episode_seconds, args.window, args.worlds = [0, 1], 2, 2.0, 1, 2
+        args.follower = "weak"
     configs = [AttackConfig(follower=args.follower, lead_speed_mps=tuple(args.lead_speeds), seed=s,
                             episodes=args.episodes, episode_s=args.episode_seconds, adversary="paper",
-                            checkpoint_every=50, physics=args.physics) for s in args.seeds]
+                            checkpoint_every=50, physics=args.physics, worlds=args.worlds) for s in args.seeds]
     alone = [args.out / "alone" / f"seed{s}" for s in args.seeds]
     packed = [args.out / "packed" / f"seed{s}" for s in args.seeds]
     for config, folder in zip(configs, alone, strict=True):

@@ -49,12 +49,12 @@ def drive(spec):
     return 100 * ((worlds.observe().follower_speed_mps[0] - 12.0) / (25 * spec.control_timestep_s) / 2.0 - 1)
 
 
-def random_300s(spec):
+def random_300s(spec, seconds: float = 300.0):
     """Random commands in [-6, 2] for both cars, 300 s at mu 0.4: MuJoCo warnings, chassis height range."""
     worlds = make_worlds(spec, [0.4], [25.0], gap_m=200.0)
     cars = [worlds.highway.follower.qpos_z, worlds.highway.lead.qpos_z]
     rng, cmd, heights = np.random.default_rng(0), np.zeros(2), []
-    for k in range(7500):
+    for k in range(int(round(seconds / spec.control_timestep_s))):
         if k % 25 == 0:
             cmd = rng.uniform(-6.0, 2.0, 2)
         obs = worlds.step([cmd[0]], [cmd[1]])
@@ -91,11 +91,15 @@ def physics_rate(spec, num_worlds=64, steps=200):
     return steps * num_worlds / (time.perf_counter() - start)
 
 
-def main():
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--timesteps-ms", type=float, nargs="+", default=[5, 10, 20, 40])
     parser.add_argument("--brakes", nargs="+", default=["locking"], choices=["locking", "abs"])
-    args = parser.parse_args()
+    parser.add_argument("--smoke", action="store_true", help="abs at 40 ms only, a 10 s random drive (CI)")
+    args = parser.parse_args(argv)
+    random_s, rate_steps = 300.0, 200
+    if args.smoke:
+        args.timesteps_ms, args.brakes, random_s, rate_steps = [40.0], ["abs"], 10.0, 10
     base = dataclasses.replace(suite.get_spec("highway", "attack_17_30"), lead_speed_mps=(0.0, 45.0))
     print("full braking -6 m/s^2 errors in % at mu", FRICTIONS.tolist(), "(tolerance 5 %)")
     first = None
@@ -103,13 +107,14 @@ def main():
         for ms in args.timesteps_ms:
             spec = dataclasses.replace(base, physics_timestep_s=ms / 1000, brakes=brakes)
             decel, distance, rate = full_braking(spec)
-            warnings, height = random_300s(spec)
+            warnings, height = random_300s(spec, random_s)
             late, depth = collision(spec)
-            physics = physics_rate(spec)
+            physics = physics_rate(spec, steps=rate_steps)
             first = first or (rate, physics)
             print(f"{brakes} {ms:g} ms ({spec.substeps} substeps): decel {np.round(decel, 1).tolist()} distance "
                   f"{np.round(distance, 1).tolist()} | 0.9 mu g {np.round(gripping_braking(spec), 2).tolist()} | "
-                  f"+2 m/s^2 {drive(spec):+.2f} | 300 s: {warnings} warnings, height range {height * 1000:.1f} mm | "
+                  f"+2 m/s^2 {drive(spec):+.2f} | {random_s:g} s: {warnings} warnings, "
+                  f"height range {height * 1000:.1f} mm | "
                   f"collision reported {late} steps after overlap, penetration {depth:.2f} x closing x step | "
                   f"braking run {rate:,.0f} steps/s = {rate / first[0]:.2f}x, "
                   f"physics {physics:,.0f} world-steps/s = {physics / first[1]:.2f}x", flush=True)

@@ -3,6 +3,7 @@ on a checker road, shadows, a free camera) and against itself with shadows on, m
 same states; and the still frames of each view in docs/views/.
 
     PYTHONPATH=tests python benchmarks/render_views.py [--stills docs/views] [--git-ref adbffbc]
+    python benchmarks/render_views.py --smoke    # 4 frames per scene, one block, no video: that it runs
 
 The old scene's XML is read from git (`--git-ref`, the last commit before the drawn scene). Rates are
 frames per second of MuJoCo's `update_scene` + `render` at 640 x 360, the median of 5 alternating blocks.
@@ -71,12 +72,14 @@ def _rate(model, qpos: np.ndarray, framed: bool) -> float:
     return rate
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     """Measure, print JSON, write the stills."""
     parser = argparse.ArgumentParser()
     parser.add_argument("--stills", default=None, help="folder for chase.png, side.png, top.png, chase_impact.png")
     parser.add_argument("--git-ref", default="adbffbc")
-    args = parser.parse_args()
+    parser.add_argument("--smoke", action="store_true", help="4 frames per scene, one block, no video (CI)")
+    args = parser.parse_args(argv)
+    blocks = 1 if args.smoke else 5
     sys.path.insert(0, str(ROOT / "tests"))
     result = replay(Case.load(CASE), follower="followers_for_tests:coaster", trace=True)  # named here, not by the file
     trace, hit = result.trace, result.collision_step
@@ -84,16 +87,18 @@ def main() -> None:
     shadowed = copy.copy(new)
     shadowed.light_castshadow[:] = 1  # what the drawn geoms cost where a shadow pass draws them twice
     rates: dict[str, list[float]] = {"before": [], "after": [], "after_with_shadows": []}
-    for _ in range(5):
-        rates["before"].append(_rate(old, trace["qpos"], framed=False))
-        rates["after"].append(_rate(new, trace["qpos"], framed=True))
-        rates["after_with_shadows"].append(_rate(shadowed, trace["qpos"], framed=True))
-    with tempfile.TemporaryDirectory() as tmp:
-        video = render_video(trace, Path(tmp) / "v.mp4", collision_step=hit, slow_motion=4)
-    report = {name: round(float(np.median(r)), 1) for name, r in rates.items()}
+    qpos = trace["qpos"][:4] if args.smoke else trace["qpos"]
+    for _ in range(blocks):
+        rates["before"].append(_rate(old, qpos, framed=False))
+        rates["after"].append(_rate(new, qpos, framed=True))
+        rates["after_with_shadows"].append(_rate(shadowed, qpos, framed=True))
+    report: dict = {name: round(float(np.median(r)), 1) for name, r in rates.items()}
     report["after/before"] = round(report["after"] / report["before"], 3)
-    report["render_video_render_fps"] = round(video["render_fps"], 1)
-    report["render_video_frames"] = video["frames"]
+    if not args.smoke:
+        with tempfile.TemporaryDirectory() as tmp:
+            video = render_video(trace, Path(tmp) / "v.mp4", collision_step=hit, slow_motion=4)
+        report["render_video_render_fps"] = round(video["render_fps"], 1)
+        report["render_video_frames"] = video["frames"]
     print(json.dumps(report))
     if args.stills:
         out = Path(args.stills)

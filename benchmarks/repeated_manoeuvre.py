@@ -4,6 +4,7 @@ follower at fixed frictions: does the repetition itself crash it, and when? This
 
     python benchmarks/repeated_manoeuvre.py acc_iso15622 --lead-speeds 12 30 --friction 0.65 0.8 1.0 \
         --theta 0.98,2.26,0.95,0.99,2.81,0,0.75,3.32,1,0,2.44
+    python benchmarks/repeated_manoeuvre.py --smoke     # 2 worlds, 5 s, mu 0.4: that it runs
 
 --theta: the 11 parameters, SI, in the order of `strategies.MANOEUVRE_PARAMS` (the example is the best
 manoeuvre `strong` v3 found in seed 4 of the run of docs/power_targets_ranges_abs/power.md, read from its checkpoint).
@@ -47,15 +48,22 @@ def run(
     return hit_s, low
 
 
-def main() -> None:
+EXAMPLE_THETA = "0.98,2.26,0.95,0.99,2.81,0,0.75,3.32,1,0,2.44"
+"""The example's manoeuvre (module docstring), the default of `--theta`."""
+
+
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("follower")
+    parser.add_argument("follower", nargs="?", default="acc_iso15622")
     parser.add_argument("--lead-speeds", type=float, nargs=2, default=(12.0, 30.0))
     parser.add_argument("--friction", type=float, nargs="+", default=[0.65, 0.8, 1.0])
-    parser.add_argument("--theta", required=True, help="11 comma-separated parameters, SI")
+    parser.add_argument("--theta", default=EXAMPLE_THETA, help="11 comma-separated parameters, SI")
     parser.add_argument("--worlds", type=int, default=16)
     parser.add_argument("--episode-s", type=float, default=300.0)
-    args = parser.parse_args()
+    parser.add_argument("--smoke", action="store_true", help="2 worlds, one 5 s episode at mu 0.4 (CI)")
+    args = parser.parse_args(argv)
+    if args.smoke:
+        args.worlds, args.episode_s, args.friction = 2, 5.0, [0.4]
     theta = np.array([float(x) for x in args.theta.split(",")])
     if len(theta) != len(MANOEUVRE_PARAMS):
         parser.error(f"--theta needs {len(MANOEUVRE_PARAMS)} values: {', '.join(p.name for p in MANOEUVRE_PARAMS)}")

@@ -10,6 +10,7 @@ follower evaluated on `--worlds` copies of the world, bit-exact) and alone (one 
 mostly not bit-exact), seconds per case and the verdicts of each.
 
     python benchmarks/replay_geometry.py [--worlds 16] [--episodes 32] [--episode-seconds 60] [--repeats 3]
+    python benchmarks/replay_geometry.py --smoke     # 2 worlds x 2 episodes of 2 s, once: that it runs
 """
 
 import argparse
@@ -61,39 +62,49 @@ def replays(cases: list[Path], alone: bool) -> tuple[float, collections.Counter]
     return (time.perf_counter() - start) / len(cases), verdicts
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--worlds", type=int, default=16)
     parser.add_argument("--episodes", type=int, default=32)
     parser.add_argument("--episode-seconds", type=float, default=60.0)
     parser.add_argument("--repeats", type=int, default=3)
-    args = parser.parse_args()
+    parser.add_argument("--smoke", action="store_true", help="2 worlds x 2 episodes of 2 s, once (CI)")
+    args = parser.parse_args(argv)
+    if args.smoke:
+        args.worlds, args.episodes, args.episode_seconds, args.repeats = 2, 2, 2.0, 1
+    here = Path.cwd()
     with tempfile.TemporaryDirectory() as tmp:
-        root = Path(tmp)
-        os.chdir(root)
-        save_weak_mlp(root / "weak.pt")
-        config = AttackConfig(follower="weak.pt", worlds=args.worlds, episodes=args.episodes,
-                              episode_s=args.episode_seconds, adversary="strong", seed=0)
-        rates: dict = {False: [], True: []}
-        for k in range(args.repeats):
-            for as_before in (True, False):
-                rate, steps = attack(config, root / f"run_{int(as_before)}_{k}", as_before)
-                rates[as_before].append(rate)
-        now, before = max(rates[False]), max(rates[True])
-        print(f"attack, strong vs a TorchScript MLP, {args.worlds} worlds, {args.episodes} episodes of "
-              f"{args.episode_seconds:g} s ({steps} control steps per run), best of {args.repeats}:")
-        print(f"  0.4 cases (no geometry):    {before:9.0f} steps/s")
-        print(f"  cases with geometry (0.5): {now:9.0f} steps/s  ratio {now / before:.3f}")
-        cases = sorted((root / "run_0_0" / "cases").glob("*.json"))
-        if not cases:
-            print("no collisions: nothing to replay")
-            return
-        alone_s, alone_v = replays(cases, alone=True)
-        geo_s, geo_v = replays(cases, alone=False)
-        print(f"replay of its {len(cases)} cases, per case:")
-        print(f"  alone (0.4):        {alone_s * 1e3:7.1f} ms  {dict(alone_v)}")
-        print(f"  at their geometry:  {geo_s * 1e3:7.1f} ms  {dict(geo_v)}  ratio {geo_s / alone_s:.2f}")
-        os.chdir("/")
+        try:
+            os.chdir(tmp)
+            _measure(Path(tmp), args)
+        finally:
+            os.chdir(here)  # the temporary folder goes; the caller's working directory stays
+
+
+def _measure(root: Path, args: argparse.Namespace) -> None:
+    """The attack runs and the replays, in `root` (the working directory)."""
+    save_weak_mlp(root / "weak.pt")
+    config = AttackConfig(follower="weak.pt", worlds=args.worlds, episodes=args.episodes,
+                          episode_s=args.episode_seconds, adversary="strong", seed=0)
+    rates: dict = {False: [], True: []}
+    for k in range(args.repeats):
+        for as_before in (True, False):
+            rate, steps = attack(config, root / f"run_{int(as_before)}_{k}", as_before)
+            rates[as_before].append(rate)
+    now, before = max(rates[False]), max(rates[True])
+    print(f"attack, strong vs a TorchScript MLP, {args.worlds} worlds, {args.episodes} episodes of "
+          f"{args.episode_seconds:g} s ({steps} control steps per run), best of {args.repeats}:")
+    print(f"  0.4 cases (no geometry):    {before:9.0f} steps/s")
+    print(f"  cases with geometry (0.5): {now:9.0f} steps/s  ratio {now / before:.3f}")
+    cases = sorted((root / "run_0_0" / "cases").glob("*.json"))
+    if not cases:
+        print("no collisions: nothing to replay")
+        return
+    alone_s, alone_v = replays(cases, alone=True)
+    geo_s, geo_v = replays(cases, alone=False)
+    print(f"replay of its {len(cases)} cases, per case:")
+    print(f"  alone (0.4):        {alone_s * 1e3:7.1f} ms  {dict(alone_v)}")
+    print(f"  at their geometry:  {geo_s * 1e3:7.1f} ms  {dict(geo_v)}  ratio {geo_s / alone_s:.2f}")
 
 
 if __name__ == "__main__":

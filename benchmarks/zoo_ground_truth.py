@@ -19,6 +19,7 @@ Every world starts at the given friction and start speed at 2 s headway. The fir
 minimum headway is reported.
 
     .venv/bin/python benchmarks/zoo_ground_truth.py --followers il_flaw idm --batches 2 --out runs/zoo
+    .venv/bin/python benchmarks/zoo_ground_truth.py --smoke    # idm, 2 worlds, one 5 s batch: that it runs
 """
 
 from __future__ import annotations
@@ -106,16 +107,22 @@ def run_batch(follower: str, v_range: tuple[float, float], params: dict, episode
     return spec, arena, start_states, applied, min_th, hit, impact, hashes
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--followers", nargs="+", required=True)
+    p.add_argument("--followers", nargs="+")
     p.add_argument("--ranges", nargs="+", default=[f"{a}-{b}" for a, b in RANGES])
     p.add_argument("--worlds", type=int, default=64)
     p.add_argument("--batches", type=int, default=2, help="batches per cell at most (stops at the first crash)")
     p.add_argument("--episode-seconds", type=float, default=120.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("runs/zoo"))
-    args = p.parse_args()
+    p.add_argument("--smoke", action="store_true", help="idm in [12, 35], 2 worlds, one 5 s batch (CI)")
+    args = p.parse_args(argv)
+    if args.smoke:
+        args.followers = args.followers or ["idm"]
+        args.ranges, args.worlds, args.batches, args.episode_seconds = ["12-35"], 2, 1, 5.0
+    if not args.followers:
+        p.error("--followers is required")
     (args.out / "cases").mkdir(parents=True, exist_ok=True)
     log = args.out / "ground_truth.jsonl"
     for follower in args.followers:
