@@ -24,7 +24,7 @@ class ScriptedLead:
     The lead holds a piecewise-constant acceleration: each segment picks cruising (a = 0, 3-10 s), a
     speed change towards a target speed drawn uniformly from the speed range (|a| in [0.3, 1.5] m/s^2,
     for as long as that takes) or, with probability `emergency_probability`, an emergency brake
-    (a in [-6, -4] m/s^2, 1-3 s). The task's speed range also clips it (mjarl.core.limit_lead_accel).
+    (a in [-6, -4] m/s^2, 1-3 s). The task's speed range also clips it (mjarl.sim.core.limit_lead_accel).
     """
 
     emergency_probability: float = 0.1

@@ -32,7 +32,7 @@ def _probe_inputs(path: Path, card: dict, columns: int) -> np.ndarray:
 
 class ILFollower:
     """The imitation-learning follower: `ILNet` on [v_f, v_rel, t_h] (stateless), run batch-invariantly
-    in float64 (`mjarl.inference`) so a world's actions do not depend on how many worlds run."""
+    in float64 (`mjarl.nn.inference`) so a world's actions do not depend on how many worlds run."""
 
     def __init__(self, path: str | Path | None = None):
         path = Path(path) if path else SHIPPED / "il.pt"
@@ -53,7 +53,7 @@ class ILFollower:
 
 class RLFollower:
     """The RL follower: the A2C actor's mean action with an LSTM state per world, run batch-invariantly
-    in float64 (`mjarl.inference`)."""
+    in float64 (`mjarl.nn.inference`)."""
 
     def __init__(self, path: str | Path | None = None):
         path = Path(path) if path else SHIPPED / "rl.pt"
