@@ -21,3 +21,8 @@ repos:
         language: system
         pass_filenames: false  # the files and settings are pyproject.toml's [tool.mypy]
         files: ^mjarl/(sim|agents)/
+      - id: commit-msg
+        name: commit message (subject under 72 characters, blank line, body)
+        entry: .githooks/commit-msg
+        language: system
+        stages: [commit-msg]
