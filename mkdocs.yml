@@ -1,11 +1,12 @@
 # The documentation site: docs/ is its source. Built in CI (.ci/run) with
 #   .venv/bin/mkdocs build --strict --site-dir build/site
-# with mkdocs' built-in theme only, so the build needs no network.
+# with mkdocs' built-in theme only, so neither the build nor the built site needs the network.
 site_name: mjarl
 site_description: MuJoCo car-following benchmark for adversarial black-box testing of deep control policies
 docs_dir: docs
 theme:
   name: mkdocs
+  highlightjs: false   # the theme would load highlight.js from a CDN: the site stays offline
 strict: true
 validation:
   links:
