@@ -363,9 +363,13 @@ def _differences(held: dict, asked: dict, absent_means: dict) -> tuple[str, list
     return "; ".join(parts), options
 
 
-NOT_COMPARED = ("platform",)
-"""Card entries that describe where a run ran, not which run it is: a folder resumes on another machine
-(the card keeps the entry of the machine that started it)."""
+CARD_FORMAT = "mjarl-card/1"
+"""The schema of a card's own entries (`card_format`, written on every new card; a card without it was
+written before mjarl 0.6 in the same schema). Readers of older cards: `mjarl.testing.compat`."""
+
+NOT_COMPARED = ("platform", "card_format")
+"""Card entries that describe where and how a run's card was written, not which run it is: a folder
+resumes on another machine (the card keeps the entry of the machine that started it)."""
 
 
 def _grows(held: object, asked: object) -> bool:
@@ -394,7 +398,8 @@ def claim(out: str | Path, card: dict, name: str = "config.json", absent_means: 
 
     Refuses (`RunFolderError`, nothing written) a folder whose card describes another run, naming the
     entries that differ (`absent_means`: what a card without an entry added later ran with), and a
-    non-empty folder without a card. A new card records the platform (`mjarl.platform.fingerprint`);
+    non-empty folder without a card. A new card records the platform (`mjarl.platform.fingerprint`) and
+    `CARD_FORMAT`;
     entries in NOT_COMPARED are not compared, and a held card keeps its own. An entry in `growable` (an
     integer such as a run's episodes) may be larger than the held card's: the run grows, and the card is
     rewritten with the new value; a smaller one is refused."""
@@ -418,7 +423,8 @@ def claim(out: str | Path, card: dict, name: str = "config.json", absent_means: 
     else:
         from mjarl.platform import fingerprint
 
-        card = {**card, "platform": fingerprint()}  # where the run started (replays name what differs)
+        # where the run started (replays name what differs), and the card's schema
+        card = {**card, "platform": fingerprint(), "card_format": CARD_FORMAT}
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps(card, indent=2) + "\n")
     return out

@@ -334,7 +334,7 @@ def test_fuzzed_checkpoints_and_cards_are_refused_in_one_line(tmp_path):
         except MjarlError as exc:
             assert "\n" not in str(exc) and len(str(exc)) < 2000
         written = (out / "config.json").read_text()
-        assert written == text or {k: v for k, v in json.loads(written).items() if k != "platform"} == card
+        assert written == text or {k: v for k, v in json.loads(written).items() if k not in files.NOT_COMPARED} == card
 
 
 def test_out_naming_a_file_and_an_unwritable_folder_give_one_line(tmp_path, capsys, monkeypatch):
