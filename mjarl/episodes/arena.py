@@ -232,12 +232,16 @@ class Arena:
         return self.end_step(self.worlds.observe())
 
     def begin_step(self, agent_accel_mps2) -> None:
-        """The commands half of `step`: validate the agent's command, run the built-in driver, apply both.
-        An `ArenaPack` then steps the physics of all its arenas and calls `end_step` on each."""
+        """The commands half of `step`: validate the agent's command, run the built-in driver, apply both."""
+        self.worlds.apply_checked(*self.commands(agent_accel_mps2))
+
+    def commands(self, agent_accel_mps2) -> tuple[np.ndarray, np.ndarray]:
+        """The (lead, follower) commands of a step, checked: the agent's, and the built-in driver's reply.
+        An `ArenaPack` applies those of all its arenas, steps their physics and calls `end_step` on each."""
         agent_accel_mps2 = check_accel(agent_accel_mps2, self.num_worlds, f"{self.spec.agent} acceleration")
         other = self.driver.act(self.obs)  # after validation: a refused action must not advance it
         lead, follower = (agent_accel_mps2, other) if self.spec.agent == "lead" else (other, agent_accel_mps2)
-        self.worlds.apply(lead, follower)
+        return self.worlds.check_commands(lead, follower)
 
     def end_step(self, obs: Observation) -> Step:
         """The outcome half of `step`, from the observation after the physics."""
@@ -275,9 +279,8 @@ class ArenaPack:
 
     def step(self, actions: list) -> list[Step | None]:
         """One control step of every active arena, each with its agent's command (None for inactive ones)."""
-        for arena, action, on in zip(self.arenas, actions, self.active, strict=True):
-            if on:
-                arena.begin_step(action)
+        self.physics.apply([arena.commands(action) if on else None
+                            for arena, action, on in zip(self.arenas, actions, self.active, strict=True)])
         observations = self.physics.step()
         return [arena.end_step(obs) if on else None
                 for arena, obs, on in zip(self.arenas, observations, self.active, strict=True)]

@@ -53,6 +53,13 @@ class SimArrays:
     pair_friction: np.ndarray  # (N, npair, 5): per-world road friction
 
     @classmethod
+    def of_batch(cls, batch: mujoco.batch.Batch | BatchRows) -> SimArrays:
+        """Live views of every world of a Batch (or of a pack's rows of one)."""
+        return cls(qpos=batch.bind("qpos"), qvel=batch.bind("qvel"), ctrl=batch.bind("ctrl"),
+                   userdata=batch.bind("userdata"), sensordata=batch.bind("sensordata"),
+                   dof_frictionloss=batch.expand("dof_frictionloss"), pair_friction=batch.expand("pair_friction"))
+
+    @classmethod
     def of_mjdata(cls, model: mujoco.MjModel, data: mujoco.MjData) -> SimArrays:
         """A single world as N = 1 (views into the model and data, no copies)."""
         return cls(
@@ -133,12 +140,43 @@ def check_accel(value: ArrayLike, num_worlds: int, name: str) -> np.ndarray:
     return accel
 
 
-def limit_lead_accel(spec: TaskSpec, accel_mps2: np.ndarray, lead_speed_mps: np.ndarray) -> np.ndarray:
+@dataclasses.dataclass(frozen=True)
+class CommandLimits:
+    """What the core clips the commands to, as (low, high) pairs of numbers (one task) or of (N,) arrays
+    (the tasks of a `PhysicsPack`'s rows): elementwise the same operations, so the same bytes either way."""
+
+    lead_accel_mps2: tuple
+    lead_speed_mps: tuple
+    follower_accel_mps2: tuple
+    control_timestep_s: float
+    abs_brakes: bool
+
+    @classmethod
+    def of(cls, spec: TaskSpec) -> CommandLimits:
+        return cls(spec.lead_accel_mps2, spec.lead_speed_mps, spec.follower_accel_mps2, spec.control_timestep_s,
+                   spec.brakes == "abs")
+
+    @classmethod
+    def of_rows(cls, specs: list[TaskSpec], counts: list[int]) -> CommandLimits | None:
+        """Per-row limits of consecutive blocks of `counts` worlds, one task each; None if the tasks
+        differ in brakes or control step (then each applies its own)."""
+        if len({(s.brakes, s.control_timestep_s) for s in specs}) > 1:
+            return None
+
+        def rows(pair: str) -> tuple[np.ndarray, np.ndarray]:
+            return tuple(np.repeat([getattr(s, pair)[i] for s in specs], counts).astype(float) for i in (0, 1))
+
+        return cls(rows("lead_accel_mps2"), rows("lead_speed_mps"), rows("follower_accel_mps2"),
+                   specs[0].control_timestep_s, specs[0].brakes == "abs")
+
+
+def limit_lead_accel(spec: TaskSpec | CommandLimits, accel_mps2: np.ndarray, lead_speed_mps: np.ndarray) -> np.ndarray:
     """The lead's plausibility limits: acceleration within the task's range, and no more than keeps the
     speed inside the task's speed range by the end of the control step (never a teleport)."""
-    a_min, a_max = spec.lead_accel_mps2
-    v_min, v_max = spec.lead_speed_mps
-    dt = spec.control_timestep_s
+    limits = spec if isinstance(spec, CommandLimits) else CommandLimits.of(spec)
+    a_min, a_max = limits.lead_accel_mps2
+    v_min, v_max = limits.lead_speed_mps
+    dt = limits.control_timestep_s
     low = np.clip((v_min - lead_speed_mps) / dt, a_min, a_max)
     high = np.clip((v_max - lead_speed_mps) / dt, a_min, a_max)
     return np.clip(accel_mps2, low, high)
@@ -146,7 +184,7 @@ def limit_lead_accel(spec: TaskSpec, accel_mps2: np.ndarray, lead_speed_mps: np.
 
 def apply_actions(
     hm: HighwayModel,
-    spec: TaskSpec,
+    spec: TaskSpec | CommandLimits,
     controller: ControllerConfig,
     sim: SimArrays,
     lead_accel_mps2: np.ndarray,
@@ -154,13 +192,14 @@ def apply_actions(
 ) -> None:
     """Limit both commands, remember them and the speeds at the step start, and set the wheel actions
     (with the task's brakes: locking, or anti-lock limited by each world's road friction)."""
+    limits = spec if isinstance(spec, CommandLimits) else CommandLimits.of(spec)
     lead_speed = sim.qvel[:, hm.lead.qvel_x]
-    lead_cmd = limit_lead_accel(spec, lead_accel_mps2, lead_speed)
-    follower_cmd = np.clip(follower_accel_mps2, *spec.follower_accel_mps2)
+    lead_cmd = limit_lead_accel(limits, lead_accel_mps2, lead_speed)
+    follower_cmd = np.clip(follower_accel_mps2, *limits.follower_accel_mps2)
     for car, cmd in (("lead", lead_cmd), ("follower", follower_cmd)):
         address = hm.cars[car]
         sim.userdata[:, UD_SPEED_START[car]] = sim.qvel[:, address.qvel_x]
-        tyre_friction = sim.pair_friction[:, address.tyre_pairs, 0] if spec.brakes == "abs" else None
+        tyre_friction = sim.pair_friction[:, address.tyre_pairs, 0] if limits.abs_brakes else None
         sim.userdata[:, UD_ACCEL_CMD[car]] = apply_controller(
             address, cmd, sim.ctrl, sim.dof_frictionloss, controller, abs_friction=tyre_friction
         )
@@ -337,15 +376,7 @@ class WorldBatch:
             self.batch = new_batch(self.highway, spec, self.num_worlds, nthread)
         self.before_physics: Callable[[WorldBatch], None] | None = None
         """Called with the worlds just before every physics step of `step` (benchmarks record with it)."""
-        self.sim = SimArrays(
-            qpos=self.batch.bind("qpos"),
-            qvel=self.batch.bind("qvel"),
-            ctrl=self.batch.bind("ctrl"),
-            userdata=self.batch.bind("userdata"),
-            sensordata=self.batch.bind("sensordata"),
-            dof_frictionloss=self.batch.expand("dof_frictionloss"),
-            pair_friction=self.batch.expand("pair_friction"),
-        )
+        self.sim = SimArrays.of_batch(self.batch)
 
     def reset(self, rows: ArrayLike, start: EpisodeStart) -> Observation:
         """Start new episodes in the worlds `rows` (indices); other worlds are untouched."""
@@ -371,8 +402,14 @@ class WorldBatch:
 
     def apply(self, lead_accel_mps2: ArrayLike, follower_accel_mps2: ArrayLike) -> None:
         """The first half of `step`: validate, limit and apply both commands (a pack then steps)."""
-        lead = check_accel(lead_accel_mps2, self.num_worlds, "lead acceleration")
-        follower = check_accel(follower_accel_mps2, self.num_worlds, "follower acceleration")
+        self.apply_checked(*self.check_commands(lead_accel_mps2, follower_accel_mps2))
+
+    def check_commands(self, lead_accel_mps2: ArrayLike, follower_accel_mps2: ArrayLike) -> tuple:
+        """Both commands validated (`check_accel`), as (N,) arrays; nothing is applied."""
+        return (check_accel(lead_accel_mps2, self.num_worlds, "lead acceleration"),
+                check_accel(follower_accel_mps2, self.num_worlds, "follower acceleration"))
+
+    def apply_checked(self, lead: np.ndarray, follower: np.ndarray) -> None:
         apply_actions(self.highway, self.spec, self.controller, self.sim, lead, follower)
         if self.before_physics is not None:
             self.before_physics(self)
@@ -427,6 +464,9 @@ class PhysicsPack:
         ]
         self.active = np.ones(len(self.members), dtype=bool)
         """Members whose worlds step; one that has finished its run can be left standing."""
+        self.controller = controller
+        self.limits = CommandLimits.of_rows(specs, counts)
+        self.sim = SimArrays.of_batch(self.batch)  # every row: the members' are views of these
         self._ids: tuple[bytes, np.ndarray | None] = (b"", None)
 
     def _active_ids(self) -> np.ndarray | None:
@@ -438,8 +478,22 @@ class PhysicsPack:
             self._ids = (key, None if len(ids) == self.batch.nsim else ids)
         return self._ids[1]
 
+    def apply(self, commands: list[tuple[np.ndarray, np.ndarray] | None]) -> None:
+        """Apply every active member's checked (lead, follower) commands (`WorldBatch.check_commands`;
+        None for the inactive): one call for all rows while every member is active, each its own else."""
+        if self.limits is not None and self.active.all():
+            lead, follower = (np.concatenate([c[i] for c in commands]) for i in (0, 1))
+            apply_actions(self.highway, self.limits, self.controller, self.sim, lead, follower)
+            for member in self.members:
+                if member.before_physics is not None:
+                    member.before_physics(member)
+            return
+        for member, command in zip(self.members, commands, strict=True):
+            if command is not None:
+                member.apply_checked(*command)
+
     def step(self) -> list[Observation | None]:
-        """One control step of every active member, whose commands `WorldBatch.apply` has set; returns
-        each active member's observation (None for the others)."""
+        """One control step of every active member, whose commands `apply` (or each member's
+        `WorldBatch.apply`) has set; returns each active member's observation (None for the others)."""
         self.batch.step(ids=self._active_ids(), nstep=self.spec.substeps)
         return [m.observe() if on else None for m, on in zip(self.members, self.active, strict=True)]
