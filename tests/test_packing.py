@@ -75,7 +75,8 @@ def test_inactive_members_stand_still():
 from mjarl.testing.attack import AttackConfig, AttackRun  # noqa: E402
 from mjarl.testing.packing import AttackPack, plan  # noqa: E402
 
-RUNS = [("il", (17.0, 30.0), 0), ("rl", (12.0, 35.0), 1), ("il", (12.0, 30.0), 2)]
+RUNS = [("il", (17.0, 30.0), 0), ("rl", (12.0, 35.0), 1), ("il", (12.0, 30.0), 2), ("rl", (17.0, 30.0), 3)]
+"""Two runs of each shipped follower: packed, each pair acts in one network call (`mjarl.agents.batched`)."""
 
 
 def _configs(adversary, episodes=6):

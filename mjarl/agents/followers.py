@@ -361,12 +361,17 @@ class GuardedFollower:
 
     def act(self, obs: Observation) -> np.ndarray:
         """The inner follower's commands, validated; non-finite ones are failures."""
-        n = len(obs.gap_m)
         try:
             raw = self.inner.act(obs)
         except Exception as exc:  # a bug or a crash inside the follower under test: name it, in one line
             detail = str(exc).splitlines()[0] if str(exc) else ""
             raise FollowerError(f"follower {self.name!r} raised {type(exc).__name__} in act(): {detail}") from exc
+        return self.check(obs, raw)
+
+    def check(self, obs: Observation, raw: object) -> np.ndarray:
+        """`act`'s checks of the inner follower's reply `raw` to `obs` (`mjarl.agents.batched` asks the
+        inner followers of several arenas at once, then each guard checks its own)."""
+        n = len(obs.gap_m)
         accel = np.asarray(raw, dtype=np.float64)
         if accel.shape not in ((n,), (n, 1)):
             raise FollowerError(f"follower {self.name!r} returned shape {accel.shape} for {n} worlds; "

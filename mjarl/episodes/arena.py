@@ -11,7 +11,7 @@ import dataclasses
 
 import numpy as np
 
-from mjarl.agents import controllers, followers, leads
+from mjarl.agents import batched, controllers, followers, leads
 from mjarl.errors import ConfigError
 from mjarl.sim.core import EpisodeStart, Observation, PhysicsPack, WorldBatch, check_accel, reward
 from mjarl.sim.spec import TaskSpec
@@ -235,11 +235,16 @@ class Arena:
         """The commands half of `step`: validate the agent's command, run the built-in driver, apply both."""
         self.worlds.apply_checked(*self.commands(agent_accel_mps2))
 
-    def commands(self, agent_accel_mps2) -> tuple[np.ndarray, np.ndarray]:
-        """The (lead, follower) commands of a step, checked: the agent's, and the built-in driver's reply.
-        An `ArenaPack` applies those of all its arenas, steps their physics and calls `end_step` on each."""
-        agent_accel_mps2 = check_accel(agent_accel_mps2, self.num_worlds, f"{self.spec.agent} acceleration")
-        other = self.driver.act(self.obs)  # after validation: a refused action must not advance it
+    def check_action(self, agent_accel_mps2) -> np.ndarray:
+        return check_accel(agent_accel_mps2, self.num_worlds, f"{self.spec.agent} acceleration")
+
+    def commands(self, agent_accel_mps2, reply: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The (lead, follower) commands of a step, checked: the agent's, and the built-in driver's reply
+        (`reply`, if the driver was asked already). An `ArenaPack` applies those of all its arenas, steps
+        their physics and calls `end_step` on each."""
+        agent_accel_mps2 = self.check_action(agent_accel_mps2)
+        # after validation: a refused action must not advance the driver
+        other = self.driver.act(self.obs) if reply is None else reply
         lead, follower = (agent_accel_mps2, other) if self.spec.agent == "lead" else (other, agent_accel_mps2)
         return self.worlds.check_commands(lead, follower)
 
@@ -279,8 +284,13 @@ class ArenaPack:
 
     def step(self, actions: list) -> list[Step | None]:
         """One control step of every active arena, each with its agent's command (None for inactive ones)."""
-        self.physics.apply([arena.commands(action) if on else None
-                            for arena, action, on in zip(self.arenas, actions, self.active, strict=True)])
+        active = [i for i, on in enumerate(self.active) if on]
+        for i in active:  # every action before any driver acts: a refused one must advance none
+            self.arenas[i].check_action(actions[i])
+        replies = dict(zip(active, batched.act_together([self.arenas[i].driver for i in active],
+                                                         [self.arenas[i].obs for i in active]), strict=True))
+        self.physics.apply([arena.commands(actions[i], replies[i]) if i in replies else None
+                            for i, arena in enumerate(self.arenas)])
         observations = self.physics.step()
         return [arena.end_step(obs) if on else None
                 for arena, obs, on in zip(self.arenas, observations, self.active, strict=True)]
