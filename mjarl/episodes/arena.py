@@ -2,7 +2,7 @@
 by its built-in driver, with per-world seeding, rewards, collision termination and time limits.
 
 The gymnasium views (`mjarl.envs`) and the CLI run on this; the dm_control view (`mjarl.suite`) runs the
-same functions of `mjarl.core` on a single MjData.
+same functions of `mjarl.sim.core` on a single MjData.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ bytes alone and packed with others (`A2CLearners` is L learners; `A2C` is one). 
 from a numpy generator per learner (torch's normal sampler is chosen per CPU), and so do the initial
 weights (torch's default distributions: `stacked.initial_params`), from independent streams of the seed.
 
-Choices where the paper is silent: observations scaled by fixed constants (`mjarl.nets.scale_obs`);
+Choices where the paper is silent: observations scaled by fixed constants (`mjarl.nn.nets.scale_obs`);
 n = 20 steps (0.8 s) per rollout, each step bootstrapping from the rollout's end (Mnih et al. 2016);
 episodes that hit the time limit bootstrap from the value of their final observation, collisions from 0;
 the LSTM state is carried across rollouts (truncated BPTT) and zeroed where an episode starts; the mean
