@@ -17,6 +17,7 @@ validation:
 nav:
   - Home: index.md
   - Python API: python_api.md
+  - Attack methods (plug-ins): methods.md
   - Followers:
       - The follower zoo: zoo.md
   - Results:
