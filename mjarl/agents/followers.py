@@ -35,14 +35,15 @@ command line's `--follower PATH`, `AttackConfig(follower=PATH)`, `suite.load`/`g
 `GuardedFollower` wraps every loaded follower: a wrong output shape is an interface error and raises;
 NaN or inf in a world is that follower's failure in that world, recorded in `failed`, and the world's
 command becomes full braking so the benchmark goes on.
+
+Files and `module:factory` names are built by `mjarl.agents.loaders`; `FollowerError` and the
+interface checks live in `mjarl.agents.interface`, below both.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
-import importlib
-import json
 import re
 import warnings
 from pathlib import Path
@@ -50,11 +51,11 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from mjarl.agents import formats, trust
+from mjarl.agents import formats, loaders, trust
 from mjarl.agents.controllers import FOLLOWERS
-from mjarl.agents.learned import SHIPPED, TRAINED
+from mjarl.agents.interface import FollowerError, has_interface, is_module, split_pin
+from mjarl.agents.learned import TRAINED
 from mjarl.agents.zoo import ZOO
-from mjarl.errors import MjarlError
 from mjarl.sim.core import Observation
 from mjarl.sim.rows import grow_rows
 
@@ -72,151 +73,7 @@ class Follower(Protocol):
         """Desired follower acceleration in every world, m/s^2, shape (N,)."""
 
 
-class FollowerError(MjarlError):
-    """A follower that cannot be loaded or breaks the interface."""
-
-
 file_sha256 = trust.file_sha256
-
-
-def split_pin(name: str) -> tuple[str, str | None]:
-    """'path.pt@<sha256>' -> (path, sha256); a name without a 64-hex pin -> (name, None)."""
-    path, at, pin = name.rpartition("@")
-    if at and len(pin) == 64 and all(c in "0123456789abcdef" for c in pin.lower()):
-        return path, pin.lower()
-    return name, None
-
-
-class TorchScriptFollower:
-    """A stateless TorchScript policy on `[v_f, a_f, v_rel, t_h]` (or the features `inputs` declares, see
-    `mjarl.agents.formats`). Its card records the file's SHA-256 (cases carry it); `path.pt@<sha256>`
-    refuses any other file."""
-
-    def __init__(self, path: str | Path, pinned_sha256: str | None = None, inputs: object = None):
-        import torch
-
-        path = Path(path)
-        if not path.is_file():
-            raise FollowerError(f"follower file {str(path)!r} does not exist")
-        digest = _checked_sha256(path, pinned_sha256)
-        self.inputs = (formats.check_inputs(inputs, f"follower {str(path)!r}") if inputs is not None
-                       else formats.DEFAULT_INPUTS)
-        self.card = {"sha256": digest, **({"inputs": list(self.inputs)} if inputs is not None else {})}
-        try:
-            self.module = torch.jit.load(str(path), map_location="cpu").eval()
-        except Exception as exc:  # torch raises RuntimeError subclasses of many kinds for bad files
-            raise FollowerError(f"follower file {str(path)!r} is not a loadable TorchScript module: "
-                                f"{str(exc).splitlines()[0]}") from None
-        self.name = path.name
-        self._torch = torch
-
-    def reset(self, rows, rngs) -> None:
-        """Stateless: nothing to reset."""
-
-    def act(self, obs: Observation) -> np.ndarray:
-        """Run the module on the batch of observations."""
-        with self._torch.no_grad():
-            out = self.module(self._torch.from_numpy(formats.features(obs, self.inputs)))
-        return out.numpy().astype(np.float64)
-
-
-def _checked_sha256(path: Path, pinned_sha256: str | None) -> str:
-    digest = file_sha256(path)
-    if pinned_sha256 is not None and digest != pinned_sha256:
-        raise FollowerError(f"follower file {str(path)!r} has SHA-256 {digest[:12]}..., pinned "
-                            f"{pinned_sha256[:12]}...: it was replaced or is damaged")
-    return digest
-
-
-def _has_interface(obj: object) -> bool:
-    return callable(getattr(obj, "act", None)) and callable(getattr(obj, "reset", None))
-
-
-def _is_module(obj: object) -> bool:
-    return callable(getattr(obj, "state_dict", None)) and callable(getattr(obj, "load_state_dict", None)) \
-        and callable(obj) and hasattr(obj, "parameters")
-
-
-def _file_hashes(args: dict[str, object]) -> dict[str, str]:
-    """SHA-256 of every factory argument that names an existing file (weights, configs): recorded in the
-    follower's card, so that a case says which bytes its follower was built from."""
-    return {k: file_sha256(v) for k, v in args.items() if isinstance(v, str) and Path(v).is_file()}
-
-
-def _import_factory(name: str, module_name: str, attr: str):
-    try:
-        factory: object = importlib.import_module(module_name)
-        for part in attr.split("."):
-            factory = getattr(factory, part)
-    except ImportError as exc:
-        raise FollowerError(f"cannot import follower factory {name!r}: {exc}") from None
-    except AttributeError:
-        raise FollowerError(f"cannot import follower factory {name!r}: module {module_name!r} has no {attr!r}") \
-            from None
-    if not callable(factory):
-        raise FollowerError(f"follower factory {name!r} is a {type(factory).__name__}, not a callable")
-    return factory
-
-
-def _load_weights_into(name: str, module: object, attr: str, weights: str) -> str:
-    """Load the state dict or safetensors file `weights` into the module `attr` built; its SHA-256."""
-    if not _is_module(module):
-        raise FollowerError(f"follower {name!r}: {attr} built a {type(module).__name__}, not a torch "
-                            f"nn.Module to load the weights {weights!r} into")
-    path = Path(weights)
-    if not path.is_file():
-        raise FollowerError(f"follower {name!r}: weights file {weights!r} does not exist")
-    try:
-        module.load_state_dict(formats.load_weights(path))  # type: ignore[attr-defined]
-    except RuntimeError as exc:  # missing or unexpected keys, wrong shapes
-        first = " ".join(str(exc).split())
-        raise FollowerError(f"follower {name!r}: the weights {weights!r} do not fit {attr}: "
-                            f"{first[:200]}") from None
-    return file_sha256(path)
-
-
-def _combined(hashes: dict[str, str]) -> str:
-    """One SHA-256 for the files a factory's arguments name."""
-    if len(hashes) == 1:
-        return next(iter(hashes.values()))
-    return hashlib.sha256(json.dumps(hashes, sort_keys=True).encode()).hexdigest()
-
-
-def _from_factory(name: str):
-    """A follower from `package.module:factory[@weights][?k=v&...]` (see the module docstring)."""
-    base, args = formats.split_args(name)
-    match = formats.FACTORY.match(base)
-    if match is None:
-        raise FollowerError(f"follower {name!r} is not package.module:factory (a dotted module, ':', a name)")
-    attr, weights = match["attr"], match["weights"]
-    inputs = args.pop("inputs", None)
-    factory = _import_factory(name, match["module"], attr)
-    try:
-        follower = factory(**args)
-    except TypeError as exc:
-        if not args:
-            raise
-        raise FollowerError(f"follower factory {name!r} does not take the arguments {sorted(args)}: {exc}") \
-            from None
-    hashes = _file_hashes(args)
-    sha = _load_weights_into(name, follower, attr, weights) if weights is not None else None
-    if not _has_interface(follower):
-        if not _is_module(follower):
-            raise FollowerError(f"{name!r} returned {type(follower).__name__}, which lacks reset(rows, rngs) "
-                                "and act(obs) and is not a torch nn.Module")
-        wrapped = formats.TorchModuleFollower(follower, name, inputs=inputs,
-                                              sha256=sha or (_combined(hashes) if hashes else None))
-        if hashes:
-            wrapped.card["files"] = hashes
-        return wrapped
-    if inputs is not None:
-        raise FollowerError(f"follower {name!r}: inputs= declares the features of a torch module; "
-                            f"{type(follower).__name__} has its own act(obs)")
-    if not hasattr(follower, "name"):
-        follower.name = name
-    if hashes and getattr(follower, "card", None) is None:
-        follower.card = {"sha256": _combined(hashes), "files": hashes}
-    return follower
 
 
 OBJECT_PREFIX = "object:"
@@ -241,9 +98,9 @@ def _object_label(obj: object, label: str | None) -> str:
 def _adapt(obj: object, label: str):
     """The follower that runs `obj`: itself if it has reset/act, a `TorchModuleFollower` for a bare
     `nn.Module`; anything else is refused."""
-    if _has_interface(obj):
+    if has_interface(obj):
         return obj
-    if _is_module(obj):
+    if is_module(obj):
         return formats.TorchModuleFollower(obj, label)
     raise FollowerError(f"a follower object must have reset(rows, rngs) and act(obs) or be a torch nn.Module "
                         f"mapping (N, 4) to (N,); got {type(obj).__name__}")
@@ -253,7 +110,7 @@ def _object_sha256(obj: object, adapted: object) -> str | None:
     card = getattr(adapted, "card", None) or getattr(obj, "card", None)
     if isinstance(card, dict) and isinstance(card.get("sha256"), str):
         return card["sha256"]
-    return formats.module_sha256(obj) if _is_module(obj) else None
+    return formats.module_sha256(obj) if is_module(obj) else None
 
 
 def register_object(obj: object, label: str | None = None) -> str:
@@ -455,15 +312,6 @@ def check_recorded(name: str, recorded_sha256: str | None, where: str) -> None:
         )
 
 
-def _shipped_kind(digest: str) -> tuple[str, Path] | None:
-    """(kind, file) of the shipped weights with this SHA-256, if any."""
-    for card_path in sorted(SHIPPED.glob("*.json")):
-        card = json.loads(card_path.read_text())
-        if card.get("sha256") == digest and card.get("kind") in TRAINED:
-            return card["kind"], card_path.with_suffix(".pt")
-    return None
-
-
 def file_of(name: str) -> str | None:
     """The file a follower name names (`path`, `path@<sha256>`, `path?inputs=...`), without its pin and
     arguments; None for a built-in follower, a registered object or a `package.module:factory` (code,
@@ -478,37 +326,6 @@ def file_of(name: str) -> str | None:
     if formats.FACTORY.match(path) or not Path(path).suffix:
         return None
     return path
-
-
-def _from_path(name: str) -> object:
-    """A follower from a file: weights with a card of a trained kind beside them (what `mjarl
-    train-follower` writes), a copy of the shipped weights, a TorchScript module or an ONNX model; any
-    other file is refused, saying what it is and which form works (`mjarl.agents.formats.unsupported`)."""
-    base, args = formats.split_args(name)
-    path, pin = split_pin(base)
-    inputs = args.pop("inputs", None)
-    if args:
-        raise FollowerError(f"follower file {path!r} takes no arguments but inputs=, got {sorted(args)}")
-    if not Path(path).is_file():
-        raise FollowerError(f"follower file {path!r} does not exist")
-    card_path = Path(path).with_suffix(".json")
-    if pin is None and inputs is None and card_path.is_file():
-        try:
-            kind = json.loads(card_path.read_text()).get("kind")
-        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
-            kind = None
-        if kind in TRAINED:
-            return TRAINED[kind](path)
-    if inputs is None:
-        shipped = _shipped_kind(file_sha256(path))
-        if shipped is not None:
-            return TRAINED[shipped[0]](shipped[1])
-    kind = formats.kind_of(Path(path))
-    if kind == "torchscript":
-        return TorchScriptFollower(path, pin, inputs=inputs)
-    if kind == "onnx":
-        return formats.OnnxFollower(path, _checked_sha256(Path(path), pin), inputs=inputs)
-    raise formats.unsupported(Path(path), kind)
 
 
 def load(name: object, **kwargs) -> GuardedFollower:
@@ -527,9 +344,9 @@ def load(name: object, **kwargs) -> GuardedFollower:
             guarded.card = {"sha256": split_pin(name)[1]}
             return guarded
         if file_of(name) is not None:
-            return GuardedFollower(_from_path(name))
+            return GuardedFollower(loaders.from_path(name))
         if ":" in name:
-            return GuardedFollower(_from_factory(name))
+            return GuardedFollower(loaders.from_factory(name))
     except formats.FormatError as exc:
         raise FollowerError(str(exc)) from None
     raise FollowerError(f"unknown follower {name!r}; use one of {sorted([*FOLLOWERS, *TRAINED])}, "
