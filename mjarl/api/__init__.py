@@ -1,0 +1,261 @@
+"""The Python API: `attack`, `replay`, `analyze` and `power` as functions that return typed results.
+
+Each writes the same folders as its `mjarl` command (it calls the same library functions the command
+does), shows no progress bar unless asked (`progress=True`), never exits the process, and raises a
+`mjarl.errors.MjarlError` subclass, with a one-line message, for bad input. docs/python_api.md walks
+through them.
+
+    from mjarl import api
+    result = api.attack("reaction_delay", out="runs/rd", episodes=4, worlds=4, episode_s=120.0,
+                        lead_speed_mps=(12.0, 35.0), friction=0.4)
+    result.collisions, result.episodes["min_headway_s"].min()
+    replayed = api.replay(result)          # a verdict per case
+    analysis = api.analyze(result, media=False)
+
+What the command line adds and the API leaves out: the `--yes` confirmation of long runs (a caller in
+Python asked for what it asked for), the summary lines, and the exit statuses (the results carry what
+they are computed from).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from mjarl.api.results import EPISODE_DTYPE as EPISODE_DTYPE
+from mjarl.api.results import (
+    AnalysisResult,
+    ApiError,
+    AttackResult,
+    CaseAnalysis,
+    CaseResult,
+    CollisionMode,
+    DivergedCase,
+    EpisodeArray,
+    MethodRank,
+    PowerCell,
+    PowerResult,
+    analysis_result,
+    attack_result,
+    power_result,
+)
+from mjarl.api.results import episodes_from_rows as episodes_from_rows
+from mjarl.errors import ConfigError, MjarlError
+from mjarl.experiments.power import PowerConfig
+from mjarl.testing.attack import AttackConfig, RunInterrupted
+from mjarl.testing.cases import Case, ReplayResult
+from mjarl.testing.minimize import MinimizeResult
+
+__all__ = [
+    "AnalysisResult",
+    "AttackConfig",
+    "AttackResult",
+    "CaseAnalysis",
+    "CaseResult",
+    "CollisionMode",
+    "DivergedCase",
+    "EpisodeArray",
+    "MethodRank",
+    "PowerCell",
+    "PowerConfig",
+    "PowerResult",
+    "ReplayResult",
+    "RunInterrupted",
+    "analyze",
+    "attack",
+    "minimize",
+    "power",
+    "replay",
+]
+
+
+# --- attack --------------------------------------------------------------------------------------------
+
+
+def _config(cls: type, base: Any, fields: dict) -> Any:
+    """`base` (or the defaults of `cls`) with `fields` replaced; an unknown field is refused by name."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(fields) - names)
+    if unknown:
+        raise ApiError(f"{cls.__name__} has no field {unknown[0]!r}; fields: {', '.join(sorted(names))}")
+    if base is not None and not isinstance(base, cls):
+        raise ApiError(f"config must be a {cls.__name__}, got {type(base).__name__}")
+    return dataclasses.replace(base, **fields) if base is not None else cls(**fields)  # type: ignore[type-var]
+
+
+def attack(follower: Any = None, *, out: str | Path, config: AttackConfig | None = None, progress: bool = False,
+           rerun: bool = False, rerun_every: int = 0, **fields: Any) -> AttackResult:
+    """Run (or resume, or reopen when finished) the attack run in folder `out`, as `mjarl attack --out OUT`
+    does, and return its `AttackResult`.
+
+    The run is `config` (an `AttackConfig`, default its defaults) with `follower` and `fields` (any
+    other `AttackConfig` field: adversary, episodes, worlds, episode_s, lead_speed_mps, friction, seed,
+    ...) replaced. `follower` is any name `mjarl.agents.followers.load` takes (a follower object where the
+    followers layer accepts one). `rerun`: write a Rerun recording of every collision episode (and of every
+    `rerun_every`-th episode where > 0) into out/rerun/. SIGINT and SIGTERM stop the run cleanly at the
+    next collect, with a checkpoint, raising `RunInterrupted` (calling again resumes)."""
+    from mjarl.testing.attack import AttackRun, StopSignals
+
+    if follower is not None:
+        fields["follower"] = follower
+    if not (isinstance(rerun_every, int) and not isinstance(rerun_every, bool) and rerun_every >= 0):
+        raise ConfigError(f"rerun_every must be a non-negative integer, got {rerun_every!r}")
+    config = _config(AttackConfig, config, fields)
+    with StopSignals() as stop:  # as `mjarl attack`: a signal while the arena is built stops at the first collect
+        run = AttackRun(config, Path(out), rerun_every=rerun_every if rerun else None)
+        try:
+            if not run.run(progress=progress, should_stop=stop):
+                assert stop.signum is not None
+                raise RunInterrupted(stop.signum, f"checkpoint saved after {run.finished} of {config.episodes} "
+                                                  "episodes")
+            rows, name = run.rows(), run.follower_name
+        finally:
+            run.lock.release()
+    return attack_result(config, out, name, rows)
+
+
+# --- replay --------------------------------------------------------------------------------------------
+
+
+def _case_paths(cases: object) -> list[tuple[Path | None, Case]]:
+    """(path or None, Case) of everything `replay` takes, in order."""
+    from mjarl.experiments.modes import find_cases
+
+    if isinstance(cases, AttackResult):
+        return [(c.path, c.case) for c in cases.cases]
+    if isinstance(cases, CaseResult):
+        return [(cases.path, cases.case)]
+    if isinstance(cases, Case):
+        return [(None, cases)]
+    if isinstance(cases, (str, Path)):
+        path = Path(cases)
+        if path.is_dir() and (path / "cases").is_dir() and not any((path / "cases").glob("*.json")):
+            return []  # a run folder without collisions: nothing to replay
+        return [(p, Case.load(p)) for p in find_cases(path)]
+    if isinstance(cases, Iterable):
+        return [item for c in cases for item in _case_paths(c)]
+    raise ApiError(f"replay takes case files, run folders, Case or CaseResult objects or an AttackResult, got "
+                   f"{type(cases).__name__}")
+
+
+def replay(cases: object, follower: Any = None, *, trust: bool = False, trace: bool = False) -> tuple[CaseResult, ...]:
+    """Re-simulate collision cases as `mjarl replay` does and return each as a `CaseResult` whose `replay`
+    (a `mjarl.testing.cases.ReplayResult`) holds the verdict.
+
+    `cases`: an `AttackResult`, a `CaseResult`, a `Case`, a case file, a run or case folder (every case
+    under it), or a list of these. With `follower` None each case runs its own follower and gets a verdict
+    (bit-exact, reproduced, diverged); a follower that is not built in runs only if it is on the trust
+    list or `trust` is set (as `--trust-follower`). A case recorded from a follower object names it but
+    holds no code: name the follower again here. With `follower` another one, the lead's recorded actions
+    replay against it (`ReplayResult.collided` says whether it still collides). `trace`: each result
+    carries the episode's trace (`mjarl.episodes.trace`)."""
+    from mjarl.testing import cases as case_lib
+
+    if isinstance(follower, str) and follower:
+        from mjarl.agents.followers import trust_named
+
+        trust_named(follower)  # named by the caller, as `--follower` is
+    found = []
+    for path, case in _case_paths(cases):
+        try:
+            result = case_lib.replay(case, follower=follower, trace=trace, trust=trust)
+        except MjarlError as exc:
+            if path is None:
+                raise
+            raise type(exc)(f"{path}: {exc}") from None
+        found.append(CaseResult(path=path if path is not None else Path(f"<case of episode {case.episode}>"),
+                                case=case, replay=result))
+    return tuple(found)
+
+
+def minimize(case: object, objective: str = "peak-decel", *, budget: int | None = None, out: str | Path | None = None,
+             follower: Any = None, trust: bool = False) -> MinimizeResult:
+    """The mildest lead that still crashes `case`'s follower, at fault, as `mjarl minimize` searches for it
+    (`mjarl.testing.minimize`): returns its `MinimizeResult` (`case` None where nothing milder was found
+    within `budget` simulations). `case`: a `Case`, a `CaseResult` or a case file. `out`: also write the
+    minimized case there (a .json path; its plot beside it), as the command does."""
+    from mjarl.testing import minimize as minimize_lib
+
+    found = _case_paths(case)
+    if len(found) != 1:
+        raise ApiError(f"minimize takes one case, got {len(found)}")
+    path, one = found[0]
+    if isinstance(follower, str) and follower:
+        from mjarl.agents.followers import trust_named
+
+        trust_named(follower)  # named by the caller, as `--follower` is
+    result = minimize_lib.minimize(one, objective, minimize_lib.DEFAULT_BUDGET if budget is None else budget,
+                                   follower=follower, trust=trust,
+                                   origin_path=None if path is None else Path(path).resolve())
+    if out is not None:
+        minimize_lib.write(result, out)
+    return result
+
+
+# --- analyze -------------------------------------------------------------------------------------------
+
+
+def analyze(target: object, out: str | Path | None = None, *, media: bool = True, progress: bool = False,
+            trust: bool = False, jobs: int = 1, follower: Any = None) -> AnalysisResult:
+    """Analyse every collision case under `target` (an `AttackResult`, or a run, campaign or case folder,
+    or a case file) as `mjarl analyze` does: RSS fault, avoidability, severity, collision modes. Writes
+    `out`/analysis.json (default: the folder's analysis/), the analysis onto each case file, and with
+    `media` each mode's plot, video and recording (EGL). `trust` and `jobs` as `--trust-follower` and
+    `--jobs`. Cases that diverge here are listed in `AnalysisResult.diverged`, not raised. `follower`
+    names the cases' own follower again: a follower object's cases analyse only with the object passed
+    (no code from data); another follower than the one that collided is refused."""
+    from mjarl.experiments import modes
+
+    if isinstance(target, AttackResult):
+        target = target.out
+    if not isinstance(target, (str, Path)):
+        raise ApiError(f"analyze takes an AttackResult or a path, got {type(target).__name__}")
+    path = modes.analyze(Path(target), Path(out) if out is not None else None, media=media, progress=progress,
+                         trust=trust, jobs=jobs, follower=follower)
+    return analysis_result(path)
+
+
+# --- power ---------------------------------------------------------------------------------------------
+
+
+def _power_command(config: PowerConfig, out: Path) -> str:
+    """The `mjarl power` command line that runs `config` into `out` (power.md names it, as after the CLI);
+    a configuration the command line cannot express (worlds) is named as this API's call."""
+    import shlex
+
+    from mjarl.experiments.power import PRESETS
+
+    for name, preset in PRESETS.items():
+        if config == preset:
+            return shlex.join(["mjarl", "power", "--preset", name, "--out", str(out)])
+    if config.worlds != PRESETS["quick"].worlds:
+        return f"mjarl.api.power(config={config!r}, out={str(out)!r})"
+    words = ["mjarl", "power", "--out", str(out), "--methods", *config.methods, "--followers", *config.followers,
+             "--lead-speeds", *(f"{lo:g}-{hi:g}" for lo, hi in config.lead_speeds_mps),
+             "--seeds", *(str(s) for s in config.seeds), "--episodes", str(config.episodes),
+             "--episode-seconds", f"{config.episode_s:g}", "--physics", config.physics]
+    return shlex.join(words)
+
+
+def power(config: PowerConfig | None = None, *, out: str | Path, preset: str = "quick", progress: bool = False,
+          jobs: int | None = None, ray_address: str | None = None, pack: int | None = None,
+          **fields: Any) -> PowerResult:
+    """Run (or resume) the power benchmark in folder `out`, as `mjarl power` does, and return its
+    `PowerResult`. The benchmark is `config` (default: the preset `preset`, "quick" or "full") with
+    `fields` (any `PowerConfig` field: methods, followers, lead_speeds_mps, seeds, episodes, episode_s,
+    worlds, physics) replaced. `jobs`, `ray_address` and `pack` as `--jobs`, `--ray` and `--pack`."""
+    from mjarl.experiments.power import PRESETS, run_power
+    from mjarl.testing.attack import StopSignals
+
+    if config is None:
+        if preset not in PRESETS:
+            raise ApiError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
+        config = PRESETS[preset]
+    config = _config(PowerConfig, config, fields)
+    out = Path(out)
+    with StopSignals() as stop:
+        run_power(config, out, jobs=jobs, ray_address=ray_address, progress=progress,
+                  command=_power_command(config, out), stop=stop, pack=pack)
+    return power_result(config, out)
