@@ -54,6 +54,22 @@ class Step:
     follower_cmd_mps2: np.ndarray
 
 
+def _split(streams: list[tuple[np.random.Generator, np.random.Generator]]) -> tuple[list, list]:
+    """`world_generators` of every world -> (the episode generators, the driver generators)."""
+    return [s[0] for s in streams], [s[1] for s in streams]
+
+
+def _put_world_state(worlds: WorldBatch, row: int, state: np.ndarray, friction: float) -> Observation:
+    """`Arena.set_world_state` on the worlds themselves; every world's observation after it."""
+    if len(state) != worlds.batch.nstate:
+        raise ConfigError(f"a state of {len(state)} values does not fit this model's {worlds.batch.nstate}")
+    worlds.batch.state[row] = state
+    for pair in (worlds.highway.follower.tyre_pairs, worlds.highway.lead.tyre_pairs):
+        worlds.sim.pair_friction[row, pair, :2] = friction
+    worlds.batch.forward(ids=np.array([row]))
+    return worlds.observe()
+
+
 def _check_seed(seed) -> None:
     if seed is not None and (not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0):
         raise ConfigError(f"seed must be a non-negative integer or None, got {seed!r}")
@@ -82,9 +98,7 @@ class Arena:
     def seed(self, seed: int | None) -> None:
         """Reseed every world (takes effect at each world's next reset): world i from (seed, i)."""
         _check_seed(seed)
-        streams = [world_generators(seed, i) for i in range(self.num_worlds)]
-        self._episode_rngs = [s[0] for s in streams]
-        self._driver_rngs = [s[1] for s in streams]
+        self._episode_rngs, self._driver_rngs = _split([world_generators(seed, i) for i in range(self.num_worlds)])
 
     def seed_worlds(self, seeds) -> None:
         """Reseed world i as a one-world arena seeded `seeds[i]` is (from (seeds[i], 0)): gymnasium's
@@ -94,9 +108,7 @@ class Arena:
             raise ConfigError(f"got {len(seeds)} seeds for {self.num_worlds} worlds")
         for seed in seeds:
             _check_seed(seed)
-        streams = [world_generators(seed, 0) for seed in seeds]
-        self._episode_rngs = [s[0] for s in streams]
-        self._driver_rngs = [s[1] for s in streams]
+        self._episode_rngs, self._driver_rngs = _split([world_generators(seed, 0) for seed in seeds])
 
     def driver_rng_states(self, rows) -> list[dict]:
         """The built-in driver's generator states of worlds `rows` (see `restore_driver_rngs`)."""
@@ -133,96 +145,56 @@ class Arena:
     def set_world_state(self, row: int, state: np.ndarray, friction: float) -> Observation:
         """Put world `row` in a recorded MuJoCo state (mjSTATE_INTEGRATION, as `Batch.state` rows hold it) on
         a road of `friction`, as a case replay does; returns every world's observation."""
-        worlds = self.worlds
-        if len(state) != worlds.batch.nstate:
-            raise ConfigError(f"a state of {len(state)} values does not fit this model's {worlds.batch.nstate}")
-        worlds.batch.state[row] = state
-        for pair in (worlds.highway.follower.tyre_pairs, worlds.highway.lead.tyre_pairs):
-            worlds.sim.pair_friction[row, pair, :2] = friction
-        worlds.batch.forward(ids=np.array([row]))
-        self.obs = worlds.observe()
+        self.obs = _put_world_state(self.worlds, row, state, friction)
         return self.obs
 
     def state_dict(self) -> dict:
         """Everything that decides what the worlds do next: physics state, per-world friction and brakes,
         episode steps, the last observation, every generator and the built-in driver's state. Tensors,
         strings and numbers only, so that a checkpoint loads with `torch.load(weights_only=True)`."""
-        import json
-
         import torch
 
-        worlds = self.worlds
-        driver = getattr(self.driver, "inner", self.driver)
         return {
-            "physics": torch.from_numpy(worlds.batch.state.copy()),
-            "pair_friction": torch.from_numpy(worlds.sim.pair_friction.copy()),
-            "dof_frictionloss": torch.from_numpy(worlds.sim.dof_frictionloss.copy()),
+            **_physics_state(self.worlds),
             "episode_step": torch.from_numpy(self.episode_step.copy()),
             "start_speed_mps": torch.from_numpy(self.start_speed_mps.copy()),
             "obs": {f.name: torch.from_numpy(np.asarray(getattr(self.obs, f.name)).copy())
                     for f in dataclasses.fields(self.obs)},
-            "episode_rngs": [json.dumps(g.bit_generator.state) for g in self._episode_rngs],
-            "driver_rngs": [json.dumps(g.bit_generator.state) for g in self._driver_rngs],
-            "driver": {k: torch.from_numpy(np.asarray(v)) for k, v in driver.state_dict().items()}
-            if hasattr(driver, "state_dict") else {},
-            "driver_failed": torch.from_numpy(np.asarray(getattr(self.driver, "failed", np.zeros(0, bool))).copy()),
-            "driver_clipped": torch.from_numpy(
-                np.asarray(getattr(self.driver, "clipped", np.zeros(0, np.int64))).copy()
-            ),
+            "episode_rngs": _generator_states(self._episode_rngs),
+            "driver_rngs": _generator_states(self._driver_rngs),
+            **_driver_state(self.driver),
         }
 
     def load_state_dict(self, state: dict) -> None:
         """Restore `state_dict()` into an arena of the same task and world count."""
-        import json
-
-        worlds = self.worlds
-        if tuple(state["physics"].shape) != worlds.batch.state.shape:
-            raise ConfigError(f"a saved state of shape {tuple(state['physics'].shape)} does not fit "
-                             f"{worlds.batch.state.shape}")
-        worlds.batch.state[:] = state["physics"].numpy()
-        worlds.sim.pair_friction[:] = state["pair_friction"].numpy()
-        worlds.sim.dof_frictionloss[:] = state["dof_frictionloss"].numpy()
+        _load_physics_state(self.worlds, state)
         self.episode_step[:] = state["episode_step"].numpy()
         if "start_speed_mps" in state:
             self.start_speed_mps[:] = state["start_speed_mps"].numpy()
         self.obs = Observation(**{k: v.numpy() for k, v in state["obs"].items()})
-        for g, s in zip(self._episode_rngs, state["episode_rngs"], strict=True):
-            g.bit_generator.state = json.loads(s)
-        for g, s in zip(self._driver_rngs, state["driver_rngs"], strict=True):
-            g.bit_generator.state = json.loads(s)
-        driver = getattr(self.driver, "inner", self.driver)
-        if state["driver"]:
-            driver.load_state_dict({k: v.numpy() for k, v in state["driver"].items()})
-        if "driver_failed" in state and isinstance(self.driver, followers.GuardedFollower):
-            self.driver.failed = state["driver_failed"].numpy().copy()
-        if "driver_clipped" in state and isinstance(self.driver, followers.GuardedFollower):
-            self.driver.clipped = state["driver_clipped"].numpy().astype(np.int64)
+        _load_generator_states(self._episode_rngs, state["episode_rngs"])
+        _load_generator_states(self._driver_rngs, state["driver_rngs"])
+        _load_driver_state(self.driver, state)
 
     def __getstate__(self) -> dict:
         worlds = self.worlds
         started = hasattr(self, "obs")
-        import json
-
         return {
             "spec": self.spec, "num_worlds": self.num_worlds, "nthread": worlds.batch.nthread,
             "controller": worlds.controller,
             "state": self.state_dict() if started else None,
-            "episode_rngs": [json.dumps(g.bit_generator.state) for g in self._episode_rngs],
-            "driver_rngs": [json.dumps(g.bit_generator.state) for g in self._driver_rngs],
+            "episode_rngs": _generator_states(self._episode_rngs),
+            "driver_rngs": _generator_states(self._driver_rngs),
         }
 
     def __setstate__(self, saved: dict) -> None:
-        import json
-
         self.__init__(saved["spec"], saved["num_worlds"], nthread=saved["nthread"], controller=saved["controller"])
         if saved["state"] is not None:
             self.reset()  # gives the driver its rows and this arena's generators, then all is overwritten
             self.load_state_dict(saved["state"])
             self.worlds.batch.forward()  # derived quantities (positions for rendering); the state is unchanged
-        for g, s in zip(self._episode_rngs, saved["episode_rngs"], strict=True):
-            g.bit_generator.state = json.loads(s)
-        for g, s in zip(self._driver_rngs, saved["driver_rngs"], strict=True):
-            g.bit_generator.state = json.loads(s)
+        _load_generator_states(self._episode_rngs, saved["episode_rngs"])
+        _load_generator_states(self._driver_rngs, saved["driver_rngs"])
 
     def step(self, agent_accel_mps2) -> Step:
         """Advance every world one control step; the agent's car gets `agent_accel_mps2`, shape (N,)."""
@@ -251,6 +223,72 @@ class Arena:
         return Step(obs=self.obs, reward=reward(self.spec, self.obs), terminated=terminated,
                     truncated=truncated, lead_cmd_mps2=ud[:, UD_ACCEL_CMD["lead"]].copy(),
                     follower_cmd_mps2=ud[:, UD_ACCEL_CMD["follower"]].copy())
+
+
+# --- the pieces of `Arena.state_dict`: tensors, strings and numbers only ------------------------------
+
+
+def _physics_state(worlds: WorldBatch) -> dict:
+    """The worlds' MuJoCo state and their per-world friction and brakes."""
+    import torch
+
+    return {
+        "physics": torch.from_numpy(worlds.batch.state.copy()),
+        "pair_friction": torch.from_numpy(worlds.sim.pair_friction.copy()),
+        "dof_frictionloss": torch.from_numpy(worlds.sim.dof_frictionloss.copy()),
+    }
+
+
+def _load_physics_state(worlds: WorldBatch, state: dict) -> None:
+    """Restore `_physics_state` into worlds of the same shape."""
+    if tuple(state["physics"].shape) != worlds.batch.state.shape:
+        raise ConfigError(f"a saved state of shape {tuple(state['physics'].shape)} does not fit "
+                         f"{worlds.batch.state.shape}")
+    worlds.batch.state[:] = state["physics"].numpy()
+    worlds.sim.pair_friction[:] = state["pair_friction"].numpy()
+    worlds.sim.dof_frictionloss[:] = state["dof_frictionloss"].numpy()
+
+
+def _generator_states(generators: list[np.random.Generator]) -> list[str]:
+    """Each generator's state as JSON text."""
+    import json
+
+    return [json.dumps(g.bit_generator.state) for g in generators]
+
+
+def _load_generator_states(generators: list[np.random.Generator], states: list[str]) -> None:
+    """Put `_generator_states`' output back, one state per generator."""
+    import json
+
+    for g, s in zip(generators, states, strict=True):
+        g.bit_generator.state = json.loads(s)
+
+
+def _driver_state(driver: object) -> dict:
+    """The built-in driver's own state (if it has a `state_dict`) and its guard's failure flags and clip
+    counts."""
+    import torch
+
+    inner = getattr(driver, "inner", driver)
+    return {
+        "driver": {k: torch.from_numpy(np.asarray(v)) for k, v in inner.state_dict().items()}
+        if hasattr(inner, "state_dict") else {},
+        "driver_failed": torch.from_numpy(np.asarray(getattr(driver, "failed", np.zeros(0, bool))).copy()),
+        "driver_clipped": torch.from_numpy(
+            np.asarray(getattr(driver, "clipped", np.zeros(0, np.int64))).copy()
+        ),
+    }
+
+
+def _load_driver_state(driver: object, state: dict) -> None:
+    """Restore `_driver_state`'s entries of `state` (a checkpoint from before the guard's have none)."""
+    inner = getattr(driver, "inner", driver)
+    if state["driver"]:
+        inner.load_state_dict({k: v.numpy() for k, v in state["driver"].items()})
+    if "driver_failed" in state and isinstance(driver, followers.GuardedFollower):
+        driver.failed = state["driver_failed"].numpy().copy()
+    if "driver_clipped" in state and isinstance(driver, followers.GuardedFollower):
+        driver.clipped = state["driver_clipped"].numpy().astype(np.int64)
 
 
 class ArenaPack:
