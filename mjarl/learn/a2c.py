@@ -137,6 +137,41 @@ def _tensors(params: dict[str, np.ndarray], index: int) -> dict[str, torch.Tenso
 
 
 # Over 120 lines: the whole learner in one class, to be read top to bottom as CleanRL's algorithms are.
+def _initial_learners(config: A2CConfig, seeds: list[int], action_low: float,
+                      action_high: float) -> tuple[dict, dict, list[np.random.Generator]]:
+    """(stacked actor parameters, stacked critic parameters, samplers) of one fresh learner per seed: each
+    initialised from its seed as it would be alone, the actor's mean action starting at 0 m/s^2."""
+    mid, half = (action_low + action_high) / 2, (action_high - action_low) / 2
+    actors, critics, samplers = [], [], []
+    template_actor, template_critic = nets.Actor(4, config.hidden, config.lstm), nets.Critic(4, config.hidden)
+    for seed in seeds:
+        init, sampling = np.random.SeedSequence(seed).spawn(2)
+        rng = np.random.default_rng(init)
+        actor, critic = stacked.initial_params(template_actor, rng), stacked.initial_params(template_critic, rng)
+        # start from a mean action of 0 m/s^2: an untrained policy holds its speed
+        actor["mu.bias"][:] = math.atanh(float(np.clip(-mid / half, -0.9, 0.9)))
+        actors.append(actor)
+        critics.append(critic)
+        samplers.append(np.random.default_rng(sampling))
+    return ({k: np.concatenate([a[k] for a in actors]) for k in actors[0]},
+            {k: np.concatenate([c[k] for c in critics]) for k in critics[0]}, samplers)
+
+
+def _outcomes(steps: list, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(next scaled observations, rewards, ended, truncated), each (L, N), of one control step of every
+    learner's arena (`steps[i]` None: learner i stood still and keeps `obs[i]`)."""
+    count, n = obs.shape[:2]
+    next_obs, rewards = obs.copy(), np.zeros((count, n))
+    ended, truncated = np.zeros((count, n), dtype=bool), np.zeros((count, n), dtype=bool)
+    for i, step in enumerate(steps):
+        if step is not None:
+            next_obs[i] = scale_obs(step.obs.agent_vector())
+            rewards[i] = step.reward
+            ended[i] = step.terminated | step.truncated
+            truncated[i] = step.truncated
+    return next_obs, rewards, ended, truncated
+
+
 class A2CLearners:
     """L A2C learners, learner i driving the agent's car in every world of `arenas[i]` (all arenas of one
     world count and action range), seeded `seeds[i]`. Each learner's numbers are those it computes alone."""
@@ -146,20 +181,7 @@ class A2CLearners:
         spec = arenas[0].spec
         self.action_low, self.action_high = (spec.lead_accel_mps2 if spec.agent == "lead"
                                              else spec.follower_accel_mps2)
-        mid, half = (self.action_low + self.action_high) / 2, (self.action_high - self.action_low) / 2
-        actors, critics, self.samplers = [], [], []
-        template_actor, template_critic = nets.Actor(4, config.hidden, config.lstm), nets.Critic(4, config.hidden)
-        for seed in seeds:
-            init, sampling = np.random.SeedSequence(seed).spawn(2)
-            rng = np.random.default_rng(init)
-            actor, critic = stacked.initial_params(template_actor, rng), stacked.initial_params(template_critic, rng)
-            # start from a mean action of 0 m/s^2: an untrained policy holds its speed
-            actor["mu.bias"][:] = math.atanh(float(np.clip(-mid / half, -0.9, 0.9)))
-            actors.append(actor)
-            critics.append(critic)
-            self.samplers.append(np.random.default_rng(sampling))
-        self.actor = {k: np.concatenate([a[k] for a in actors]) for k in actors[0]}
-        self.critic = {k: np.concatenate([c[k] for c in critics]) for k in critics[0]}
+        self.actor, self.critic, self.samplers = _initial_learners(config, seeds, self.action_low, self.action_high)
         rms = {"alpha": config.rmsprop_alpha, "eps": config.rmsprop_eps, "momentum": config.rmsprop_momentum}
         self.actor_opt = stacked.RMSProp(self.actor, config.actor_lr, **rms)
         self.critic_opt = stacked.RMSProp(self.critic, config.critic_lr, **rms)
@@ -194,14 +216,7 @@ class A2CLearners:
                               for s, on in zip(self.samplers, active, strict=True)])
             x = mu[0] + np.sqrt(var[0]) * noise
             steps = step_fn([self.to_accel(x[i]) if on else None for i, on in enumerate(active)])
-            next_obs, rewards = self.obs.copy(), np.zeros((count, n))
-            ended, truncated = np.zeros((count, n), dtype=bool), np.zeros((count, n), dtype=bool)
-            for i, step in enumerate(steps):
-                if step is not None:
-                    next_obs[i] = scale_obs(step.obs.agent_vector())
-                    rewards[i] = step.reward
-                    ended[i] = step.terminated | step.truncated
-                    truncated[i] = step.truncated
+            next_obs, rewards, ended, truncated = _outcomes(steps, self.obs)
             tail = np.zeros((count, n))
             if truncated.any():  # the critic of every row (rows never mix), kept where the time limit hit
                 tail = np.where(truncated, stacked.Critic.forward(self.critic, next_obs)[0], 0.0)
