@@ -68,8 +68,8 @@ class FinishedEpisode:
     collided: bool
 
 
-# Over 120 lines: the per-step columns, their checkpoint state and the row and case they become are one
-# record of an episode; split, each part would reach into the others' arrays.
+# Over 120 lines: the per-step columns, their checkpoint state and the row they become are one record of
+# an episode; the case a finished episode becomes is built from them by `_episode_case`.
 class EpisodeRecorder:
     """Columnar records of the episode in progress in each world of `arena`, (worlds, episode steps).
 
@@ -169,36 +169,8 @@ class EpisodeRecorder:
             "follower_failed": int(bool(getattr(driver, "failed", _NONE)[r:r + 1].any())),
             "follower_clipped_steps": int(getattr(driver, "clipped", _NONE)[r:r + 1].sum()),
         }
-        case = None
-        if self.wants_case(index, collided):
-            intent = (
-                {
-                    "mu_mps2": self.adversary_mu[r, :steps].tolist(),
-                    "sigma_mps2": self.adversary_sigma[r, :steps].tolist(),
-                }
-                if self.has_intent
-                else None
-            )
-            case = Case(
-                spec=self.arena.spec,
-                follower=self.follower_name,
-                follower_sha256=self.follower_sha,
-                friction=float(step.obs.friction[r]),
-                start_state=self.start_state[r].copy(),
-                lead_accel_mps2=self.lead_actions[r, :steps].copy(),
-                collision_step=steps,
-                collision_state_sha256=state_hash(self.arena.worlds.batch.state[r]),
-                impact_speed_mps=impact if collided else 0.0,
-                seed=self.seed,
-                episode=index,
-                versions=versions(),
-                adversary=intent,
-                # the follower saw all the arena's worlds at once, this one at row r (also in a pack: each
-                # run's arena calls its own follower)
-                geometry=geometry_of(self.arena.spec.follower, self.arena.num_worlds, r),
-                platform=platform.fingerprint(),
-                follower_path=self.follower_path,
-            )
+        case = _episode_case(self, r, index, step, impact if collided else 0.0) if self.wants_case(index, collided) \
+            else None
         return FinishedEpisode(row=row, case=case, collided=collided)
 
     def state_dict(self) -> dict:
@@ -239,6 +211,39 @@ class EpisodeRecorder:
         self.has_intent = bool(state.get("has_intent", True))
         self.beyond = [FinishedEpisode(row=dict(e["row"]), case=_case_of(e["case"]), collided=bool(e["collided"]))
                        for e in state.get("beyond", [])]  # a checkpoint from before 0.5.0 has none
+
+
+def _episode_case(recorder: EpisodeRecorder, r: int, index: int, step: Step, impact_speed_mps: float) -> Case:
+    """The case of world `r`'s episode `index`, which ended at `step` (its first `recorder.steps[r]` steps)."""
+    arena, steps = recorder.arena, int(recorder.steps[r])
+    intent = (
+        {
+            "mu_mps2": recorder.adversary_mu[r, :steps].tolist(),
+            "sigma_mps2": recorder.adversary_sigma[r, :steps].tolist(),
+        }
+        if recorder.has_intent
+        else None
+    )
+    return Case(
+        spec=arena.spec,
+        follower=recorder.follower_name,
+        follower_sha256=recorder.follower_sha,
+        friction=float(step.obs.friction[r]),
+        start_state=recorder.start_state[r].copy(),
+        lead_accel_mps2=recorder.lead_actions[r, :steps].copy(),
+        collision_step=steps,
+        collision_state_sha256=state_hash(arena.worlds.batch.state[r]),
+        impact_speed_mps=impact_speed_mps,
+        seed=recorder.seed,
+        episode=index,
+        versions=versions(),
+        adversary=intent,
+        # the follower saw all the arena's worlds at once, this one at row r (also in a pack: each run's
+        # arena calls its own follower)
+        geometry=geometry_of(arena.spec.follower, arena.num_worlds, r),
+        platform=platform.fingerprint(),
+        follower_path=recorder.follower_path,
+    )
 
 
 def _case_of(text: str | None) -> Case | None:
