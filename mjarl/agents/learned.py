@@ -112,8 +112,9 @@ class RLFollower:
         state: rows never mix (`mjarl.nn.inference`), so the replies are the same bytes as alone."""
         counts = [len(o.gap_m) for o in observations]
         cuts = np.cumsum(counts)[:-1]
-        state = tuple(np.concatenate([getattr(m, k)[:n] for m, n in zip(members, counts, strict=True)])
-                      for k in ("h", "c"))
+        h, c = (np.concatenate([getattr(m, k)[:n] for m, n in zip(members, counts, strict=True)])
+                for k in ("h", "c"))
+        state = (h, c)
         mu, (h, c) = members[0].forward(np.concatenate([o.agent_vector() for o in observations]), state)
         for m, n, h_m, c_m in zip(members, counts, np.split(h, cuts), np.split(c, cuts), strict=True):
             m.h[:n], m.c[:n] = h_m, c_m

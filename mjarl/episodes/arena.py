@@ -13,7 +13,8 @@ import numpy as np
 
 from mjarl.agents import batched, controllers, followers, leads
 from mjarl.errors import ConfigError
-from mjarl.sim.core import EpisodeStart, Observation, PhysicsPack, WorldBatch, check_accel, reward
+from mjarl.sim.core import EpisodeStart, Observation, WorldBatch, check_accel, reward
+from mjarl.sim.pack import PhysicsPack
 from mjarl.sim.spec import TaskSpec
 from mjarl.sim.vehicle import UD_ACCEL_CMD, ControllerConfig
 
@@ -199,13 +200,9 @@ class Arena:
     def step(self, agent_accel_mps2) -> Step:
         """Advance every world one control step; the agent's car gets `agent_accel_mps2`, shape (N,)."""
         self.worlds.check_alone()  # before anything is applied or the driver advances
-        self.begin_step(agent_accel_mps2)
+        self.worlds.apply_checked(*self.commands(agent_accel_mps2))
         self.worlds.batch.step(nstep=self.spec.substeps)
         return self.end_step(self.worlds.observe())
-
-    def begin_step(self, agent_accel_mps2) -> None:
-        """The commands half of `step`: validate the agent's command, run the built-in driver, apply both."""
-        self.worlds.apply_checked(*self.commands(agent_accel_mps2))
 
     def check_action(self, agent_accel_mps2) -> np.ndarray:
         return check_accel(agent_accel_mps2, self.num_worlds, f"{self.spec.agent} acceleration")

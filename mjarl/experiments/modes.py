@@ -26,7 +26,7 @@ from mjarl import files
 from mjarl.errors import ConfigError
 from mjarl.testing import compat
 from mjarl.testing.analysis import CaseDiverged, analyse
-from mjarl.testing.cases import FORMAT as CASE_FORMAT
+from mjarl.testing.case_file import FORMAT as CASE_FORMAT
 from mjarl.testing.cases import Case, CaseError
 from mjarl.workers import bound_jobs, die_with_parent
 

@@ -48,10 +48,8 @@ from mjarl.episodes.arena import Arena, Step
 from mjarl.episodes.trace import TraceRecorder
 from mjarl.sim.core import EpisodeStart, Observation
 from mjarl.sim.spec import TaskSpec
-from mjarl.testing.case_file import FORMAT, Case, CaseError, state_hash  # noqa: F401  (FORMAT: see below)
+from mjarl.testing.case_file import Case, CaseError, state_hash
 from mjarl.version import __version__
-
-# FORMAT is re-exported for mjarl.experiments.modes until it imports mjarl.testing.case_file itself.
 
 VERDICTS = ("bit-exact", "reproduced", "diverged")
 """What a replay of a case with its own follower finds; see the module docstring."""
