@@ -121,7 +121,8 @@ def box(strategy: str) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclasses.dataclass(frozen=True)
 class Limits:
-    """The task's lead limits, which every strategy works within (SI units)."""
+    """The task's lead limits, which every strategy works within (SI units); `step_machines` also takes
+    (N,) arrays per row in place of the numbers (the machines of several runs at once)."""
 
     speed_mps: tuple[float, float]
     accel_mps2: tuple[float, float]
@@ -134,6 +135,57 @@ def split_view(view: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
     return view[:, 0], view[:, 1], view[:, 2], view[:, 3]
 
 
+
+
+def step_machines(view: np.ndarray, theta: np.ndarray, phase: np.ndarray, phase_s: np.ndarray,
+                  cycle_done: np.ndarray, limits: Limits) -> np.ndarray:
+    """One control step of `Manoeuvre` cycle machines, one per row: the desired lead accelerations; advances
+    `phase`, `phase_s` and `cycle_done` in place. `limits` holds numbers, or (N,) arrays per row."""
+    v_f, a_f, v_rel, t_h = split_view(view)
+    v = v_f + v_rel
+    th = {p.name: theta[:, i] for i, p in enumerate(MANOEUVRE_PARAMS)}
+    a_min, a_max = limits.accel_mps2
+    lo, hi = limits.speed_mps
+
+    def speed(fraction: np.ndarray) -> np.ndarray:
+        return lo + fraction * (hi - lo)
+
+    pre_v, set_v = speed(th["pre_speed"]), speed(th["set_speed"])
+    # Transitions first (up to one pass per phase, so zero-length phases are skipped this step).
+    for _ in range(len(PHASES)):
+        timeout = phase_s >= PHASE_TIMEOUT_S
+        reached_pre = np.abs(v - pre_v) < SPEED_TOLERANCE_MPS
+        reached_set = np.abs(v - set_v) < SPEED_TOLERANCE_MPS
+        triggered = (a_f >= th["trigger_accel_mps2"]) & (t_h <= th["trigger_headway_s"])
+        waited = phase_s >= th["wait_min_s"]
+        floor = np.maximum(speed(th["brake_to_speed"]), lo)
+        brake_done = v <= floor + SPEED_TOLERANCE_MPS
+        advance = np.select(
+            [phase == PRE_GO, phase == PRE_HOLD, phase == SET_GO, phase == WAIT, phase == BRAKE, phase == COAST],
+            [
+                reached_pre | timeout,
+                phase_s >= th["pre_hold_s"],
+                reached_set | timeout,
+                (waited & triggered) | (phase_s >= th["wait_min_s"] + th["wait_extra_s"]) | timeout,
+                brake_done | timeout,
+                phase_s >= th["coast_s"],
+            ],
+            False,
+        )
+        advance &= ~cycle_done
+        if not advance.any():
+            break
+        ends = advance & (phase == COAST)
+        cycle_done |= ends
+        phase[advance & ~ends] += 1
+        phase_s[advance & ~ends] = 0.0
+    change = th["speed_change"]
+    hold_v = np.select([phase <= PRE_HOLD, phase <= WAIT], [pre_v, set_v], v)
+    tracking = np.clip(SPEED_GAIN_PER_S * (hold_v - v), change * a_min, change * a_max)
+    accel = np.where(phase == BRAKE, th["brake"] * a_min, tracking)
+    accel = np.where((phase == COAST) | cycle_done, 0.0, accel)
+    phase_s += limits.control_timestep_s
+    return accel
 
 
 class Manoeuvre:
@@ -165,54 +217,33 @@ class Manoeuvre:
         self.phase_s[rows] = 0.0
         self.cycle_done[rows] = False
 
-    def _speed(self, fraction: np.ndarray) -> np.ndarray:
-        lo, hi = self.limits.speed_mps
-        return lo + fraction * (hi - lo)
-
     def act(self, view: np.ndarray) -> np.ndarray:
         """Desired lead acceleration of every world, m/s^2."""
         n = len(view)
-        v_f, a_f, v_rel, t_h = split_view(view)
-        v = v_f + v_rel
-        th = {p.name: self.theta[:n, i] for i, p in enumerate(MANOEUVRE_PARAMS)}
-        phase, phase_s = self.phase[:n], self.phase_s[:n]
-        a_min, a_max = self.limits.accel_mps2
-        pre_v, set_v = self._speed(th["pre_speed"]), self._speed(th["set_speed"])
-        # Transitions first (up to one pass per phase, so zero-length phases are skipped this step).
-        for _ in range(len(PHASES)):
-            timeout = phase_s >= PHASE_TIMEOUT_S
-            reached_pre = np.abs(v - pre_v) < SPEED_TOLERANCE_MPS
-            reached_set = np.abs(v - set_v) < SPEED_TOLERANCE_MPS
-            triggered = (a_f >= th["trigger_accel_mps2"]) & (t_h <= th["trigger_headway_s"])
-            waited = phase_s >= th["wait_min_s"]
-            floor = np.maximum(self._speed(th["brake_to_speed"]), self.limits.speed_mps[0])
-            brake_done = v <= floor + SPEED_TOLERANCE_MPS
-            advance = np.select(
-                [phase == PRE_GO, phase == PRE_HOLD, phase == SET_GO, phase == WAIT, phase == BRAKE, phase == COAST],
-                [
-                    reached_pre | timeout,
-                    phase_s >= th["pre_hold_s"],
-                    reached_set | timeout,
-                    (waited & triggered) | (phase_s >= th["wait_min_s"] + th["wait_extra_s"]) | timeout,
-                    brake_done | timeout,
-                    phase_s >= th["coast_s"],
-                ],
-                False,
-            )
-            advance &= ~self.cycle_done[:n]
-            if not advance.any():
-                break
-            ends = advance & (phase == COAST)
-            self.cycle_done[:n] |= ends
-            phase[advance & ~ends] += 1
-            phase_s[advance & ~ends] = 0.0
-        change = th["speed_change"]
-        hold_v = np.select([phase <= PRE_HOLD, phase <= WAIT], [pre_v, set_v], v)
-        tracking = np.clip(SPEED_GAIN_PER_S * (hold_v - v), change * a_min, change * a_max)
-        accel = np.where(phase == BRAKE, th["brake"] * a_min, tracking)
-        accel = np.where((phase == COAST) | self.cycle_done[:n], 0.0, accel)
-        phase_s += self.limits.control_timestep_s
-        return accel
+        return step_machines(view, self.theta[:n], self.phase[:n], self.phase_s[:n], self.cycle_done[:n], self.limits)
+
+    @staticmethod
+    def act_together(machines: list[Manoeuvre], views: list[np.ndarray]) -> list[np.ndarray]:
+        """`[m.act(v) for ...]` as one `step_machines` call over every machine's worlds (with each one's
+        limits per row): the operations are elementwise, so each machine gets the bytes of its own `act`."""
+        counts = [len(v) for v in views]
+        cuts = np.cumsum(counts)[:-1]
+
+        def joined(name: str) -> np.ndarray:
+            return np.concatenate([getattr(m, name)[:n] for m, n in zip(machines, counts, strict=True)])
+
+        state = {name: joined(name) for name in ("phase", "phase_s", "cycle_done")}
+        def per_row(field: str) -> tuple:
+            low, high = (np.repeat([getattr(m.limits, field)[i] for m in machines], counts) for i in (0, 1))
+            return low, high
+
+        limits = Limits(per_row("speed_mps"), per_row("accel_mps2"), machines[0].limits.control_timestep_s)
+        accel = step_machines(np.concatenate(views), joined("theta"), state["phase"], state["phase_s"],
+                              state["cycle_done"], limits)
+        for name, values in state.items():
+            for m, n, part in zip(machines, counts, np.split(values, cuts), strict=True):
+                getattr(m, name)[:n] = part
+        return np.split(accel, cuts)
 
     def state_dict(self) -> dict:
         """Per-world parameters and phase, for checkpoints."""

@@ -149,8 +149,24 @@ class Lockstep:
     def collect(self, on_steps: list, on_resets: list) -> None:
         for _ in range(CHUNK_STEPS):
             active = self.pack.active.copy()
-            steps = self.pack.step([a.act(a._view) if on else None
-                                    for a, on in zip(self.members, active, strict=True)])
+            steps = self.pack.step(self._actions(active))
             for adversary, step, on_step, on_reset in zip(self.members, steps, on_steps, on_resets, strict=True):
                 if step is not None:
                     adversary.after_step(step, on_step, on_reset)
+
+    def _actions(self, active: np.ndarray) -> list:
+        """Each active member's `act`: members whose class has an `act_together` (a static
+        `act_together(members, views)` whose rows never mix) in one call per class."""
+        actions: list = [None] * len(self.members)
+        groups: dict = {}
+        for i, (adversary, on) in enumerate(zip(self.members, active, strict=True)):
+            if on:
+                groups.setdefault(getattr(type(adversary), "act_together", None), []).append(i)
+        for together, rows in groups.items():
+            if together is not None and len(rows) > 1:
+                replies = together([self.members[i] for i in rows], [self.members[i]._view for i in rows])
+            else:
+                replies = [self.members[i].act(self.members[i]._view) for i in rows]
+            for i, reply in zip(rows, replies, strict=True):
+                actions[i] = reply
+        return actions

@@ -54,6 +54,14 @@ class CycleAdversary(SteppedAdversary):
         self.accel = self.machine.act(view)
         return self.accel
 
+    @staticmethod
+    def act_together(members: list[CycleAdversary], views: list[np.ndarray]) -> list[np.ndarray]:
+        """`[m.act(v) for ...]` in one call of the cycle machines of all members (`Lockstep` asks)."""
+        accels = Manoeuvre.act_together([m.machine for m in members], views)
+        for member, accel in zip(members, accels, strict=True):
+            member.accel = accel
+        return accels
+
     def observe(self, step: Step, ended: np.ndarray, view: np.ndarray) -> None:
         self.danger.observe(step, ended, view, self.accel, self.machine, self.cycle_scored)
         live = np.flatnonzero(self.machine.cycle_done[: len(view)] & ~ended)
