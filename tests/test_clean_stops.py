@@ -136,12 +136,12 @@ def _closed_port() -> int:
 
 
 def test_a_rerun_url_without_a_viewer_is_refused_before_simulating(capsys, monkeypatch):
-    from mjarl import cli
+    from mjarl.experiments import drive
 
     def no_simulation(*args, **kwargs):
         raise AssertionError("simulated before checking the viewer")
 
-    monkeypatch.setattr(cli, "drive", no_simulation)
+    monkeypatch.setattr(drive, "drive", no_simulation)
     url = f"rerun+http://127.0.0.1:{_closed_port()}/proxy"
     assert main(["drive", "highway/follow_scripted", "--seconds", "1", "--rerun", url, "--quiet"]) == 2
     err = _err_line(capsys)

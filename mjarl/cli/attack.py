@@ -1,0 +1,70 @@
+"""`mjarl attack`: an adversary drives the lead against a follower; every collision is a case."""
+
+from __future__ import annotations
+
+import argparse
+
+from mjarl.cli import common, options
+from mjarl.errors import MjarlError
+
+
+def register(subparsers: common.Subparsers) -> None:
+    from mjarl.testing.attack import AttackConfig
+
+    p = subparsers.add_parser("attack", help="an adversary drives the lead against a follower; every collision "
+                              "is a case")
+    common.add_adversary(p, AttackConfig)
+    options.add(p, AttackConfig, "follower")
+    common.add_lead_speed(p, AttackConfig)
+    options.add(p, AttackConfig, "episodes")
+    options.add(p, AttackConfig, "seed")
+    options.add(p, AttackConfig, "worlds")
+    common.add_episode_seconds(p, AttackConfig)
+    common.add_friction(p, AttackConfig)
+    options.add(p, AttackConfig, "stop_at_first_collision")
+    options.add(p, AttackConfig, "checkpoint_every")
+    options.add(p, AttackConfig, "actor_lr")
+    common.add_physics(p)
+    p.add_argument("--rerun", action="store_true", help="write DIR/rerun/episode_N.rrd for every collision episode")
+    p.add_argument("--rerun-every", type=int, default=0, metavar="K", help="with --rerun, also every K-th episode")
+    p.add_argument("--out", required=True, help="run folder; rerunning with it resumes (or, asked for more "
+                   "--episodes than it holds, extends)")
+    p.add_argument("--fail-on-collision", action="store_true",
+                   help="exit with status 1 if the run holds any collision (for CI)")
+    common.add_quiet(p)
+    common.add_json(p)
+    common.add_yes(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from mjarl.experiments.summaries import attack_result
+    from mjarl.testing.attack import AttackConfig, AttackRun, RunInterrupted, StopSignals
+    from mjarl.testing.records import headway_text
+
+    if args.rerun_every < 0:
+        raise MjarlError(f"--rerun-every must be a non-negative integer, got {args.rerun_every}")
+    config = options.config_from(AttackConfig, args)
+    options.confirm_duration(config.episodes * config.episode_s / 3600.0, args.yes,
+                             f"--episodes {config.episodes} of {config.episode_s:g} s")
+    with StopSignals() as stop:  # from the start: a signal while the arena is built stops at the first collect
+        attack = AttackRun(config, args.out, rerun_every=args.rerun_every if args.rerun else None)
+        if not attack.run(progress=not args.quiet, should_stop=stop):
+            assert stop.signum is not None
+            raise RunInterrupted(stop.signum,
+                                 f"checkpoint saved after {attack.finished} of {config.episodes} episodes")
+    rows = attack.rows()
+    args.result = attack_result(config, attack.follower_name, args.out, rows)
+    hits = args.result["collision_episodes"]
+    print(f"{config.adversary} vs {attack.follower_name}: {len(rows)} episodes, {len(hits)} collisions"
+          + (f", first in episode {min(hits)}" if hits else "") + headway_text(rows) + follower_trouble(args.result)
+          + f"; rows in {args.out}/episodes.csv, cases in {args.out}/cases/")
+    return 1 if hits and args.fail_on_collision else 0
+
+
+def follower_trouble(counts: dict) -> str:
+    """", N follower failures (NaN/inf), M clipped commands" where there were any, from the counts of
+    `mjarl.experiments.summaries.follower_trouble`."""
+    failed, clipped = counts["follower_failures"], counts["follower_clipped_steps"]
+    text = f", {failed} ended by a follower failure (NaN or inf output)" if failed else ""
+    return text + (f", {clipped} follower commands clipped to the task's limits" if clipped else "")

@@ -1,0 +1,90 @@
+"""`mjarl campaign`: the paper's grid of attack runs (resumable), then its report."""
+
+from __future__ import annotations
+
+import argparse
+from typing import TYPE_CHECKING
+
+from mjarl.cli import common, options
+
+if TYPE_CHECKING:
+    from mjarl.experiments.campaign import CampaignConfig
+
+
+def register(subparsers: common.Subparsers) -> None:
+    from mjarl.experiments.campaign import PRESETS
+
+    p = subparsers.add_parser("campaign", help="the paper's grid of attack runs (resumable), then its report")
+    common.add_preset(p, PRESETS, "quick", help="quick: minutes on 2 cores (default); paper: 2 followers x 4 "
+                      "ranges x 5 seeds x 2500")
+    p.add_argument("--out", default="runs/campaign", help="campaign folder (default: runs/campaign)")
+    p.add_argument("--episodes", type=int, help="override episodes per run")
+    p.add_argument("--seeds", type=int, nargs="+", help="override the seeds")
+    p.add_argument("--followers", nargs="+", help="override the followers")
+    common.add_lead_speeds(p, "17-30")
+    p.add_argument("--actor-lr", type=float, help="the adversary's actor learning rate (default: Table I's 1e-4)")
+    p.add_argument("--adversaries", nargs="+", metavar="METHOD",
+                   help="override the attack methods, one run of each per cell (`mjarl adversaries`)")
+    p.add_argument("--worlds", type=int, help="parallel episodes inside one run (default: 16)")
+    common.add_physics(p, preset=True)
+    common.add_workers(p)
+    common.add_pack(p)
+    p.add_argument("--no-report", action="store_true", help="run the grid only, write no report")
+    p.add_argument("--drive-test-hours", type=float, default=1.0, help="scripted test length in the report")
+    common.add_quiet(p, "bars")
+    common.add_yes(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from mjarl.experiments.campaign import check_jobs, run_campaign
+    from mjarl.testing.attack import StopSignals
+
+    config = _config(args)
+    check_jobs(args.jobs)
+    _confirm(config, args)
+    with StopSignals() as stop:
+        results = run_campaign(config, args.out, jobs=args.jobs, ray_address=args.ray, progress=not args.quiet,
+                               stop=stop, pack=args.pack)
+    for r in results:
+        failures = r.get("follower_failures")
+        lowest = (f", lowest min t_h {r['lowest_min_headway_s']:.3f} s (episode {r['lowest_min_headway_episode']})"
+                  if r.get("lowest_min_headway_s") is not None else "")
+        print(f"{r['folder']}: {r['episodes']} episodes, {r['collisions']} collisions, "
+              f"first in episode {r['first_collision']}" + lowest
+              + (f", {failures} ended by a follower failure (NaN or inf output)" if failures else ""))
+    if not args.no_report:
+        from mjarl.experiments.report import write_report
+
+        report = write_report(args.out, drive_test_hours=args.drive_test_hours, progress=not args.quiet,
+                              trust=True)  # the followers are the ones this command line named
+        print(f"report: {report}")
+    return 0
+
+
+def _config(args: argparse.Namespace) -> CampaignConfig:
+    """The --preset's CampaignConfig with the overrides the command line gave."""
+    import dataclasses
+
+    from mjarl.experiments.campaign import PRESETS
+
+    speeds = common.speed_ranges(args.lead_speeds)
+    overrides = {k: v for k, v in (("episodes", args.episodes), ("seeds", args.seeds), ("followers", args.followers),
+                                   ("lead_speeds_mps", speeds), ("actor_lr", args.actor_lr),
+                                   ("adversaries", args.adversaries), ("physics", args.physics),
+                                   ("worlds", args.worlds)) if v is not None}
+    return dataclasses.replace(PRESETS[args.preset], **overrides) if overrides else PRESETS[args.preset]
+
+
+def _confirm(config: CampaignConfig, args: argparse.Namespace) -> None:
+    """Refuse, before anything runs, a bad --drive-test-hours and (without --yes) a job too long."""
+    from mjarl.workers import cpu_count
+
+    if not args.no_report:  # the report comes after the whole campaign: its input is checked first
+        hours = common.positive(args.drive_test_hours, "--drive-test-hours", " (or --no-report)")
+        options.confirm_duration(hours * len(config.followers), args.yes,
+                                 f"the report's drive tests of --drive-test-hours {hours:g} per follower")
+    cells = config.cells()
+    options.confirm_duration(len(cells) * config.episodes * config.episode_s / 3600.0, args.yes,
+                             f"a campaign of {len(cells)} runs x {config.episodes} episodes of {config.episode_s:g} s",
+                             cores=min(args.jobs or cpu_count(), cpu_count()))

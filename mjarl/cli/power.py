@@ -1,0 +1,82 @@
+"""`mjarl power`: every attack method against every follower; who finds which collision, how fast."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import TYPE_CHECKING
+
+from mjarl.cli import common, options
+
+if TYPE_CHECKING:
+    from mjarl.experiments.power import PowerConfig
+
+
+def register(subparsers: common.Subparsers) -> None:
+    from mjarl.experiments.power import PRESETS
+
+    p = subparsers.add_parser("power", help="every attack method against every follower: who finds which "
+                              "collision, how fast")
+    common.add_preset(p, PRESETS, "quick", help="quick: minutes on 2 cores (default); full: 5 methods x 8 followers "
+                      "x 4 ranges x 5 seeds x 200 episodes of 300 s")
+    p.add_argument("--out", default="runs/power", help="benchmark folder; rerunning with it resumes")
+    p.add_argument("--methods", nargs="+", metavar="METHOD", help="override the methods (`mjarl adversaries`)")
+    p.add_argument("--followers", nargs="+", help="override the followers")
+    common.add_lead_speeds(p, "12-35", ranges="the speed ranges")
+    p.add_argument("--seeds", type=int, nargs="+", help="override the seeds")
+    p.add_argument("--episodes", type=int, help="override the budget: episodes per run")
+    p.add_argument("--episode-seconds", type=float, help="override the episode length")
+    common.add_workers(p)
+    common.add_pack(p)
+    common.add_physics(p, preset=True)
+    p.add_argument("--report-only", action="store_true", help="write power.md from the runs so far, run nothing")
+    common.add_quiet(p)
+    common.add_json(p)
+    common.add_yes(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from mjarl.experiments.power import lowest_cell_text, run_power, write_power
+
+    config = _config(args)
+    if args.report_only:
+        path = write_power(config, args.out)
+    else:
+        from mjarl.testing.attack import StopSignals
+        from mjarl.workers import cpu_count
+
+        campaign = config.campaign()
+        options.confirm_duration(len(campaign.cells()) * config.budget_hours, args.yes,
+                                 f"a benchmark of {len(campaign.cells())} runs of up to {config.budget_hours:g} "
+                                 "simulated hours", cores=min(args.jobs or cpu_count(), cpu_count()))
+        with StopSignals() as stop:
+            path = run_power(config, args.out, jobs=args.jobs, ray_address=args.ray, progress=not args.quiet,
+                             command=_command(args), stop=stop, pack=args.pack)
+    print(path.read_text().split("## Every cell")[0].rstrip())
+    summary = json.loads((path.parent / "power.json").read_text())
+    print(f"\n{lowest_cell_text(summary['cells'])}")
+    print(f"full table: {path}")
+    args.result = {"command": "power", "out": str(path.parent), "report": str(path),
+                   "power_json": str(path.parent / "power.json"), "cells": summary["cells"],
+                   "ranking": summary["ranking"]}
+    return 0
+
+
+def _config(args: argparse.Namespace) -> PowerConfig:
+    """The --preset's PowerConfig with the overrides the command line gave."""
+    import dataclasses
+
+    from mjarl.experiments.power import PRESETS
+
+    speeds = common.speed_ranges(args.lead_speeds)
+    overrides = {k: v for k, v in (("methods", args.methods), ("followers", args.followers), ("seeds", args.seeds),
+                                   ("episodes", args.episodes), ("episode_s", args.episode_seconds),
+                                   ("lead_speeds_mps", speeds), ("physics", args.physics)) if v is not None}
+    return dataclasses.replace(PRESETS[args.preset], **overrides) if overrides else PRESETS[args.preset]
+
+
+def _command(args: argparse.Namespace) -> str:
+    """The command line power.md names as the one that resumes the benchmark."""
+    argv = getattr(args, "argv", None) or []
+    return "mjarl " + " ".join(argv) if argv[:1] == ["power"] else f"mjarl power --out {args.out}"

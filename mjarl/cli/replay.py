@@ -1,0 +1,83 @@
+"""`mjarl replay`: re-simulate collision cases, bit-exact against their own follower or against another."""
+
+from __future__ import annotations
+
+import argparse
+
+from mjarl.cli import common
+from mjarl.errors import MjarlError
+
+
+def register(subparsers: common.Subparsers) -> None:
+    from mjarl.testing.cases import REPRODUCED_IMPACT_MPS, REPRODUCED_WITHIN_S
+
+    p = subparsers.add_parser(
+        "replay", help="re-simulate collision cases (bit-exact check, or against another follower)",
+        description="Re-simulate collision cases. With the case's own follower each case gets a verdict: "
+        "bit-exact (the same collision, step and state); reproduced (a collision within "
+        f"{REPRODUCED_WITHIN_S:g} s of the recorded step and {REPRODUCED_IMPACT_MPS:g} m/s of its impact speed: "
+        "the same collision up to float rounding, e.g. on another CPU; the entries of the platform that differ "
+        "are named); diverged (no such collision). Exit status: 0 every case bit-exact, 3 some reproduced and "
+        "none diverged, 1 some diverged, 2 bad input. With --follower another follower: 0 none still "
+        "collides, 1 some do.")
+    p.add_argument("cases", nargs="+", metavar="CASE", help="case files (cases/episode_N.json of a run)")
+    p.add_argument("--follower", help="replay the lead's actions against this follower instead")
+    p.add_argument("--rerun", metavar="PATH.rrd|URL", help="save a Rerun recording of the replay (one CASE)")
+    common.add_video_options(p, video="render an offscreen video of the replay (one CASE)",
+                             plot="plot v, a and t_h of the replay (one CASE)")
+    common.add_trust_follower(p)
+    common.add_json(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from mjarl.experiments.summaries import per_mode, replayed
+    from mjarl.testing.cases import EXIT_STATUS, Case, replay
+
+    if (args.rerun or args.video or args.plot) and len(args.cases) != 1:
+        raise MjarlError("--rerun, --video and --plot take one CASE at a time")
+    common.check_viewer(args)
+    common.trust_named(args.follower)
+    verdicts: dict = {}
+    still_collide, collided, others = [], 0, 0
+    entries: list[dict] = []
+    args.result = {"command": "replay", "follower": args.follower, "cases": entries}
+    for path in args.cases:
+        case = Case.load(path)
+        try:
+            result = replay(case, follower=args.follower, trace=bool(args.rerun or args.video or args.plot),
+                            trust=args.trust_follower)
+        except MjarlError as exc:
+            raise MjarlError(f"{path}: {exc}") from None
+        still_collide.append(((case.analysis or {}).get("mode"), result.collided))
+        entries.append(replayed(path, case, result))
+        print(f"{path}: {result.summary()}")
+        if result.trace is not None:
+            adversary = case.adversary if result.own_follower else None
+            common.visualise(args, result.trace, f"case episode {case.episode} vs {result.follower}",
+                             result.collision_step, result.impact_speed_mps, adversary)
+        if result.own_follower:
+            verdicts[result.verdict] = verdicts.get(result.verdict, 0) + 1
+        else:
+            others += 1
+            collided += result.collided
+    args.result["collided"] = sum(r["collided"] for r in entries)
+    args.result["verdicts"] = verdicts
+    if others:
+        print(f"{args.follower}: {collided}/{others} cases still collide")
+        print_per_mode(per_mode(still_collide))
+        return 1 if collided else 0
+    counts = ", ".join(f"{verdicts[v]} {v}" for v in EXIT_STATUS if v in verdicts)
+    print(f"{verdicts.get('bit-exact', 0)}/{len(args.cases)} cases replayed bit for bit ({counts})")
+    worst = "diverged" if "diverged" in verdicts else "reproduced" if "reproduced" in verdicts else "bit-exact"
+    return EXIT_STATUS[worst]
+
+
+def print_per_mode(tally: list[tuple[str, int, int]] | None) -> None:
+    """The corpus regression by collision mode (`mjarl analyze` names each case's mode)."""
+    if tally is None:
+        print("(no collision modes: run `mjarl analyze` on these cases to see the regression per mode)")
+        return
+    print("per collision mode (still collide / cases):")
+    for mode, n, k in tally:
+        print(f"  {k}/{n}  {mode}")

@@ -1,0 +1,23 @@
+"""`mjarl report`: the tables and figures of a campaign folder."""
+
+from __future__ import annotations
+
+import argparse
+
+from mjarl.cli import common
+
+
+def register(subparsers: common.Subparsers) -> None:
+    p = subparsers.add_parser("report", help="tables and figures of a campaign folder (markdown + PNG)")
+    p.add_argument("dir", metavar="DIR", help="a campaign folder (`mjarl campaign --out`)")
+    p.add_argument("--drive-test-hours", type=float, default=1.0,
+                   help="simulated hours of each follower's scripted test, Table IV (default: 1)")
+    common.add_trust_follower(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from mjarl.experiments.report import write_report
+
+    print(write_report(args.dir, drive_test_hours=args.drive_test_hours, trust=args.trust_follower))
+    return 0
