@@ -100,6 +100,21 @@ def add_friction(p: argparse.ArgumentParser, cls: type) -> None:
     options.add(p, cls, "friction", type=float)
 
 
+def add_drive_test_hours(p: argparse.ArgumentParser, help: str) -> None:
+    """--drive-test-hours: simulated hours of each follower's scripted test in a campaign's report."""
+    p.add_argument("--drive-test-hours", type=float, default=1.0, help=help)
+
+
+def add_followers(p: argparse.ArgumentParser) -> None:
+    """--followers of a grid (campaign, power): overrides its preset's."""
+    p.add_argument("--followers", nargs="+", help="override the followers")
+
+
+def add_seeds(p: argparse.ArgumentParser) -> None:
+    """--seeds of a grid (campaign, power): overrides its preset's."""
+    p.add_argument("--seeds", type=int, nargs="+", help="override the seeds")
+
+
 def add_lead_speeds(p: argparse.ArgumentParser, example: str, ranges: str = "the lead speed ranges") -> None:
     """--lead-speeds MIN-MAX ...: a grid's speed ranges (`speed_ranges` parses them)."""
     p.add_argument("--lead-speeds", nargs="+", metavar="MIN-MAX", help=f"override {ranges}, e.g. {example}")
@@ -127,8 +142,10 @@ def add_minimize_options(p: argparse.ArgumentParser) -> None:
                         "included)")
 
 
-def add_video_options(p: argparse.ArgumentParser, video: str, plot: str) -> None:
-    """--video, --slow-motion, --camera and --plot of a command that shows one episode."""
+def add_viewer_options(p: argparse.ArgumentParser, rerun: str, video: str, plot: str) -> None:
+    """--rerun, --video, --slow-motion, --camera and --plot of a command that shows one episode (checked by
+    `check_viewer`, written by `visualise`)."""
+    p.add_argument("--rerun", metavar="PATH.rrd|URL", help=rerun)
     p.add_argument("--video", metavar="PATH.mp4", help=video)
     p.add_argument("--slow-motion", type=float, default=1.0, metavar="FACTOR",
                    help="play the last 2 s before a collision FACTOR times slower in the video (1 to 16)")

@@ -17,8 +17,8 @@ def register(subparsers: common.Subparsers) -> None:
     p.add_argument("--seconds", type=float, default=300.0, help="simulated seconds (default: 300)")
     p.add_argument("--seed", type=int, default=0, help="seed of friction, start and lead script")
     common.add_quiet(p)
-    p.add_argument("--rerun", metavar="PATH.rrd|URL", help="save a Rerun recording (or send it to a viewer URL)")
-    common.add_video_options(p, video="render an offscreen video (EGL)", plot="plot v, a and t_h of the episode")
+    common.add_viewer_options(p, rerun="save a Rerun recording (or send it to a viewer URL)",
+                              video="render an offscreen video (EGL)", plot="plot v, a and t_h of the episode")
     p.set_defaults(func=run)
 
 

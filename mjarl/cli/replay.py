@@ -22,9 +22,9 @@ def register(subparsers: common.Subparsers) -> None:
         "collides, 1 some do.")
     p.add_argument("cases", nargs="+", metavar="CASE", help="case files (cases/episode_N.json of a run)")
     p.add_argument("--follower", help="replay the lead's actions against this follower instead")
-    p.add_argument("--rerun", metavar="PATH.rrd|URL", help="save a Rerun recording of the replay (one CASE)")
-    common.add_video_options(p, video="render an offscreen video of the replay (one CASE)",
-                             plot="plot v, a and t_h of the replay (one CASE)")
+    common.add_viewer_options(p, rerun="save a Rerun recording of the replay (one CASE)",
+                              video="render an offscreen video of the replay (one CASE)",
+                              plot="plot v, a and t_h of the replay (one CASE)")
     common.add_trust_follower(p)
     common.add_json(p)
     p.set_defaults(func=run)

@@ -10,8 +10,7 @@ from mjarl.cli import common
 def register(subparsers: common.Subparsers) -> None:
     p = subparsers.add_parser("report", help="tables and figures of a campaign folder (markdown + PNG)")
     p.add_argument("dir", metavar="DIR", help="a campaign folder (`mjarl campaign --out`)")
-    p.add_argument("--drive-test-hours", type=float, default=1.0,
-                   help="simulated hours of each follower's scripted test, Table IV (default: 1)")
+    common.add_drive_test_hours(p, help="simulated hours of each follower's scripted test, Table IV (default: 1)")
     common.add_trust_follower(p)
     p.set_defaults(func=run)
 
