@@ -24,6 +24,7 @@ def register(subparsers: common.Subparsers) -> None:
     options.add(p, AttackConfig, "stop_at_first_collision")
     options.add(p, AttackConfig, "checkpoint_every")
     options.add(p, AttackConfig, "actor_lr")
+    common.add_method_set(p)
     common.add_physics(p)
     p.add_argument("--rerun", action="store_true", help="write DIR/rerun/episode_N.rrd for every collision episode")
     p.add_argument("--rerun-every", type=int, default=0, metavar="K", help="with --rerun, also every K-th episode")
@@ -44,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.rerun_every < 0:
         raise MjarlError(f"--rerun-every must be a non-negative integer, got {args.rerun_every}")
-    config = options.config_from(AttackConfig, args)
+    config = options.config_from(AttackConfig, args, settings=_own_settings(args.adversary, args.method_set))
     options.confirm_duration(config.episodes * config.episode_s / 3600.0, args.yes,
                              f"--episodes {config.episodes} of {config.episode_s:g} s")
     with StopSignals() as stop:  # from the start: a signal while the arena is built stops at the first collect
@@ -60,6 +61,16 @@ def run(args: argparse.Namespace) -> int:
           + (f", first in episode {min(hits)}" if hits else "") + headway_text(rows) + follower_trouble(args.result)
           + f"; rows in {args.out}/episodes.csv, cases in {args.out}/cases/")
     return 1 if hits and args.fail_on_collision else 0
+
+
+def _own_settings(adversary: str, items: list[str] | None) -> dict[str, object]:
+    """The --method-set settings of the run's own method; a setting of another method is refused."""
+    settings = common.method_set(items)
+    others = sorted(set(settings) - {adversary})
+    if others:
+        raise MjarlError(f"--method-set names {', '.join(others)}, but this run's method is {adversary} "
+                         "(--adversary)")
+    return settings.get(adversary, {})
 
 
 def follower_trouble(counts: dict) -> str:

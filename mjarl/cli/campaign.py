@@ -25,6 +25,7 @@ def register(subparsers: common.Subparsers) -> None:
     p.add_argument("--actor-lr", type=float, help="the adversary's actor learning rate (default: Table I's 1e-4)")
     p.add_argument("--adversaries", nargs="+", metavar="METHOD",
                    help="override the attack methods, one run of each per cell (`mjarl adversaries`)")
+    common.add_method_set(p)
     p.add_argument("--worlds", type=int, help="parallel episodes inside one run (default: 16)")
     common.add_physics(p, preset=True)
     common.add_workers(p)
@@ -69,10 +70,11 @@ def _config(args: argparse.Namespace) -> CampaignConfig:
     from mjarl.experiments.campaign import PRESETS
 
     speeds = common.speed_ranges(args.lead_speeds)
+    settings = common.method_set(args.method_set) or None
     overrides = {k: v for k, v in (("episodes", args.episodes), ("seeds", args.seeds), ("followers", args.followers),
                                    ("lead_speeds_mps", speeds), ("actor_lr", args.actor_lr),
                                    ("adversaries", args.adversaries), ("physics", args.physics),
-                                   ("worlds", args.worlds)) if v is not None}
+                                   ("worlds", args.worlds), ("settings", settings)) if v is not None}
     return dataclasses.replace(PRESETS[args.preset], **overrides) if overrides else PRESETS[args.preset]
 
 

@@ -26,6 +26,31 @@ def method_descriptions() -> dict[str, str]:
     return dict(_methods().descriptions())
 
 
+def method_settings(method: str) -> list[tuple[str, object, str]]:
+    """(field, default, its docstring) of each setting of attack method `method` (`--method-set`)."""
+    import dataclasses
+
+    cls = _methods().get(method).settings
+    docs = options.field_docs(cls)
+    return [(f.name, options.default_of(cls, f.name), docs.get(f.name, "")) for f in dataclasses.fields(cls)]
+
+
+def add_method_set(p: argparse.ArgumentParser) -> None:
+    """--method-set METHOD.FIELD=VALUE, repeatable: an attack method's setting (`method_set` parses them)."""
+    p.add_argument("--method-set", action="append", metavar="METHOD.FIELD=VALUE", dest="method_set",
+                   help="set an attack method's setting, e.g. strong.repeats=4; repeatable (`mjarl adversaries "
+                        "--settings` lists them, with their defaults); recorded in the run card")
+
+
+def method_set(items: list[str] | None) -> dict[str, dict[str, object]]:
+    """{method: {field: value}} of the --method-set items (each value converted to its field's type)."""
+    settings: dict[str, dict[str, object]] = {}
+    for item in items or []:
+        method, field, value = _methods().parse_setting(item)
+        settings.setdefault(method, {})[field] = value
+    return settings
+
+
 def _methods() -> ModuleType:
     """The registry of attack methods (`mjarl.testing.methods`): the CLI's one reference to it."""
     from mjarl.testing import methods
