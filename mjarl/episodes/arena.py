@@ -204,14 +204,11 @@ class Arena:
         self.worlds.batch.step(nstep=self.spec.substeps)
         return self.end_step(self.worlds.observe())
 
-    def check_action(self, agent_accel_mps2) -> np.ndarray:
-        return check_accel(agent_accel_mps2, self.num_worlds, f"{self.spec.agent} acceleration")
-
     def commands(self, agent_accel_mps2, reply: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The (lead, follower) commands of a step, checked: the agent's, and the built-in driver's reply
         (`reply`, if the driver was asked already). An `ArenaPack` applies those of all its arenas, steps
         their physics and calls `end_step` on each."""
-        agent_accel_mps2 = self.check_action(agent_accel_mps2)
+        agent_accel_mps2 = checked_action(self, agent_accel_mps2)
         # after validation: a refused action must not advance the driver
         other = self.driver.act(self.obs) if reply is None else reply
         lead, follower = (agent_accel_mps2, other) if self.spec.agent == "lead" else (other, agent_accel_mps2)
@@ -229,6 +226,11 @@ class Arena:
         return Step(obs=self.obs, reward=reward(self.spec, self.obs), terminated=terminated,
                     truncated=truncated, lead_cmd_mps2=ud[:, UD_ACCEL_CMD["lead"]].copy(),
                     follower_cmd_mps2=ud[:, UD_ACCEL_CMD["follower"]].copy())
+
+
+def checked_action(arena: Arena, agent_accel_mps2) -> np.ndarray:
+    """The agent's command of a step, validated for `arena`'s worlds (`check_accel`)."""
+    return check_accel(agent_accel_mps2, arena.num_worlds, f"{arena.spec.agent} acceleration")
 
 
 # --- the pieces of `Arena.state_dict`: tensors, strings and numbers only ------------------------------
@@ -321,7 +323,7 @@ class ArenaPack:
         """One control step of every active arena, each with its agent's command (None for inactive ones)."""
         active = [i for i, on in enumerate(self.active) if on]
         for i in active:  # every action before any driver acts: a refused one must advance none
-            self.arenas[i].check_action(actions[i])
+            checked_action(self.arenas[i], actions[i])
         replies = dict(zip(active, batched.act_together([self.arenas[i].driver for i in active],
                                                          [self.arenas[i].obs for i in active]), strict=True))
         self.physics.apply([arena.commands(actions[i], replies[i]) if i in replies else None
