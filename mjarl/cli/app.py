@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import errno
 import json
+import os
 import shlex
 import signal
 import sys
@@ -29,6 +30,9 @@ def main(argv: list[str], build_parser: Callable[[], argparse.ArgumentParser]) -
             status = run(argv, build_parser())
         except KeyboardInterrupt as exc:
             return stopped(command, getattr(exc, "signum", None) or interrupts.received() or signal.SIGINT, argv)
+        except BrokenPipeError:  # `mjarl ... | head`: the reader has what it wanted; no traceback
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # Python's own flush at exit
+            return 128 + signal.SIGPIPE
         late = interrupts.received()
         if late is not None and status == 0:  # a signal that some library code swallowed
             return stopped(command, late, argv)

@@ -32,7 +32,9 @@ def method_settings(method: str) -> list[tuple[str, object, str]]:
 
     cls = _methods().get(method).settings
     docs = options.field_docs(cls)
-    return [(f.name, options.default_of(cls, f.name), docs.get(f.name, "")) for f in dataclasses.fields(cls)]
+    settable = _methods().get(method).settable()
+    return [(f.name, options.default_of(cls, f.name), docs.get(f.name, "")) for f in dataclasses.fields(cls)
+            if f.name in settable]
 
 
 def add_method_set(p: argparse.ArgumentParser) -> None:

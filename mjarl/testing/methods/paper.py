@@ -20,8 +20,6 @@ NAME = "paper"
 
 
 def _settings(overrides: dict, run_config: object) -> A2CConfig:
-    if "actor_lr" in overrides:
-        raise AdversaryError(f"`{NAME}`'s actor learning rate is the run's actor_lr (--actor-lr), not a setting")
     return A2CConfig(actor_lr=getattr(run_config, "actor_lr", A2CConfig.actor_lr), **overrides)
 
 
@@ -49,7 +47,7 @@ class PaperPack:
 
 @register(NAME, "the paper's Table I A2C with an LSTM actor (Kuutti et al. 2020), machine-independent numerics",
           settings=A2CConfig, version=VERSION, version_absent_means="paper v1 (torch's numerics, mjarl 0.4 and before)",
-          pack=PaperPack, configure=_settings, card=_card, reference=True)
+          pack=PaperPack, configure=_settings, card=_card, from_run=("actor_lr",), reference=True)
 class PaperAdversary:
     """The paper's Table I A2C (`mjarl.learn.a2c.A2C`), or learner `index` of a `PackedA2C` seen as the
     adversary of its own run (`member`): either way its state_dict is the one a run alone writes."""

@@ -42,6 +42,9 @@ class Method:
     """`configure(overrides, run_config)`: the settings of a run; None: `settings(**overrides)`."""
     card: Callable[[dict, Any], dict] | None = None
     """`card(fields, settings)`: the run card of this method's runs; None: `attack.AttackConfig.card`'s."""
+    from_run: tuple[str, ...] = ()
+    """Fields of `settings` that come from the run's own config, not from its `settings` (`paper`'s
+    `actor_lr`, the run's `actor_lr`): refused as settings, and not listed as such."""
     reference: bool = False
     """The paper's own method: the paper's tables report it, its mjarl 0.1.0 cards and campaign folders
     do not name it (`mjarl.testing.compat`)."""
@@ -50,12 +53,7 @@ class Method:
 
     def settings_of(self, overrides: Mapping[str, object], run_config: object = None) -> Any:
         """The settings instance of a run with `overrides`; a clear error for an unknown or bad one."""
-        known = [f.name for f in dataclasses.fields(self.settings)]
-        unknown = sorted(set(overrides) - set(known))
-        if unknown:
-            listed = ", ".join(known) or "none"
-            raise AdversaryError(f"`{self.name}` has no setting {', '.join(map(repr, unknown))}; "
-                                 f"its settings: {listed}")
+        self.check_keys(overrides)
         overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}  # JSON's lists
         try:
             if self.configure is not None:
@@ -63,6 +61,22 @@ class Method:
             return self.settings(**overrides)
         except TypeError as exc:
             raise AdversaryError(f"bad `{self.name}` setting: {exc}") from None
+
+    def check_keys(self, keys: object) -> None:
+        """A clear error for a key of `keys` that is no setting of this method."""
+        keys = set(keys)  # type: ignore[call-overload]
+        owned = sorted(keys & set(self.from_run))
+        if owned:
+            flag = "--" + owned[0].replace("_", "-")
+            raise AdversaryError(f"`{self.name}`'s {owned[0]} is the run's own setting ({flag}), not a method setting")
+        unknown = sorted(keys - set(self.settable()))
+        if unknown:
+            raise AdversaryError(f"`{self.name}` has no setting {', '.join(map(repr, unknown))}; "
+                                 f"its settings: {', '.join(self.settable()) or 'none'}")
+
+    def settable(self) -> list[str]:
+        """The fields a run's `settings` may set."""
+        return [f.name for f in dataclasses.fields(self.settings) if f.name not in self.from_run]
 
     def overrides_of(self, values: dict) -> dict:
         """The entries of `values` (a settings instance as a dict) that differ from the defaults, as JSON
@@ -150,9 +164,7 @@ def parse_setting(text: str) -> tuple[str, str, object]:
     if not (sep and dot and name and key):
         raise AdversaryError(f"a method setting is METHOD.FIELD=VALUE (e.g. strong.repeats=4), got {text!r}")
     method = get(name)
-    fields = {f.name: f for f in dataclasses.fields(method.settings)}
-    if key not in fields:
-        raise AdversaryError(f"`{name}` has no setting {key!r}; its settings: {', '.join(fields) or 'none'}")
+    method.check_keys([key])
     kind = typing.get_type_hints(method.settings)[key]
     return name, key, _convert(value.strip(), kind, f"{name}.{key}")
 
