@@ -5,12 +5,14 @@ namespace, in a fresh working directory (their run folders land there). A block 
 from __future__ import annotations
 
 import re
+import sys
+import types
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PAGES = ("docs/python_api.md",)
+PAGES = ("docs/python_api.md", "docs/methods.md")
 """Pages whose python blocks CI executes (each CI-sized: seconds on 2 cores)."""
 
 BLOCK = re.compile(r"^(<!-- not executed: [^\n]*-->\n)?```python\n(.*?)^```", re.MULTILINE | re.DOTALL)
@@ -32,7 +34,9 @@ def test_the_page_examples_run(page, tmp_path, monkeypatch):
     blocks = python_blocks(text)
     assert blocks, f"{page} has no python blocks"
     monkeypatch.chdir(tmp_path)
-    namespace: dict = {"__name__": "__docs__"}
+    module = types.ModuleType("__docs__")  # a real module: a dataclass defined in a block looks itself up
+    monkeypatch.setitem(sys.modules, "__docs__", module)
+    namespace = module.__dict__
     for line, source in blocks:
         code = compile(source, f"{page}:{line}", "exec")  # a traceback names the page and the block's line
         exec(code, namespace)
