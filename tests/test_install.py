@@ -3,6 +3,7 @@ no generic top-level names: built as a wheel, installed into an empty folder, im
 
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,18 @@ import pytest
 from mjarl import suite
 
 REPO = Path(__file__).resolve().parent.parent
+
+
+def source_packages() -> set[str]:
+    """Every package of the source tree: mjarl/'s folders with an __init__.py, and the mapped folders."""
+    found = {".".join(p.parent.relative_to(REPO).parts) for p in (REPO / "mjarl").rglob("__init__.py")}
+    return found | {"mjarl.assets", "mjarl.tasks", "mjarl.viz"}
+
+
+def test_the_packages_list_names_every_package():
+    listed = set(tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    assert source_packages() - listed == set(), "pyproject.toml's packages miss these: a plain install lacks them"
+    assert listed - source_packages() == set(), "pyproject.toml lists packages that do not exist"
 
 
 @pytest.mark.slow
@@ -36,6 +49,9 @@ def test_wheel_install_finds_assets_and_tasks(tmp_path):
         "env = suite.load('highway', 'attack_17_30', task_kwargs={'random': 0}); env.reset()\n"
         "print(len(suite.ALL_TASKS), env.step([0.0]).observation['t_h'][0])\n"
         "gym.make('mjarl/highway-follow_scripted-v0').reset(seed=0)\n"
+        "import importlib, pkgutil\n"  # every module of the installed copy imports (no package left out)
+        "[importlib.import_module(m.name) for m in pkgutil.walk_packages(mjarl.__path__, 'mjarl.')\n"
+        " if not m.name.endswith('__main__')]\n"
     )
     out = subprocess.run(
         [sys.executable, "-c", script],
