@@ -208,10 +208,12 @@ class A2CLearners:
         cfg, count = self.config, len(self.arenas)
         n = self.arenas[0].num_worlds
         state0 = self.state
-        seqs: dict[str, list] = {k: [] for k in ("obs", "starts", "x", "reward", "ended", "tail")}
+        seqs: dict[str, list] = {k: [] for k in ("obs", "starts", "x", "reward", "ended", "tail", "mu", "var")}
+        caches = []  # the actor's forward passes of the rollout, which the update reuses (`Actor.join`)
         state = state0
         for _ in range(cfg.n_steps):
-            mu, var, state, _ = stacked.Actor.forward(self.actor, self.obs[None], state, self.starts[None])
+            mu, var, state, cache = stacked.Actor.forward(self.actor, self.obs[None], state, self.starts[None])
+            caches.append(cache)
             noise = np.stack([s.standard_normal(n) if on else np.zeros(n)
                               for s, on in zip(self.samplers, active, strict=True)])
             x = mu[0] + np.sqrt(var[0]) * noise
@@ -220,7 +222,7 @@ class A2CLearners:
             tail = np.zeros((count, n))
             if truncated.any():  # the critic of every row (rows never mix), kept where the time limit hit
                 tail = np.where(truncated, stacked.Critic.forward(self.critic, next_obs)[0], 0.0)
-            for key, value in zip(seqs, (self.obs, self.starts, x, rewards, ended, tail), strict=True):
+            for key, value in zip(seqs, (self.obs, self.starts, x, rewards, ended, tail, mu[0], var[0]), strict=True):
                 seqs[key].append(value)
             self._report(steps, ended, mu[0], var[0], next_obs, on_steps, on_resets)
             self.obs, self.starts = next_obs, ended.copy()
@@ -229,7 +231,7 @@ class A2CLearners:
         self.state = (np.where(keep, state[0], state0[0]), np.where(keep, state[1], state0[1]))
         seq = {k: np.stack(v) for k, v in seqs.items()}  # (T, L, N)
         returns = n_step_returns(seq["reward"], seq["ended"], seq["tail"], last_value, cfg.gamma)
-        metrics = self._update(state0, active, seq, returns)
+        metrics = self._update(active, seq, returns, stacked.Actor.join(caches))
         self.updates += active
         return [m if on else None for m, on in zip(metrics, active, strict=True)]
 
@@ -250,8 +252,9 @@ class A2CLearners:
                 if on_resets[i] is not None:
                     on_resets[i](rows)
 
-    def _update(self, state0: tuple, active: np.ndarray, seq: dict, returns: np.ndarray) -> list[dict]:
-        """One critic and one actor update of every active learner, each from its own loss."""
+    def _update(self, active: np.ndarray, seq: dict, returns: np.ndarray, actor_cache: dict) -> list[dict]:
+        """One critic and one actor update of every active learner, each from its own loss; `actor_cache`:
+        the actor's forward pass over the rollout (the actor has not changed since)."""
         cfg = self.config
         steps, count, n = returns.shape
         obs_flat = seq["obs"].transpose(1, 0, 2, 3).reshape(count, steps * n, -1)
@@ -264,9 +267,9 @@ class A2CLearners:
         stacked.clip_grad_norm(grads, cfg.max_grad_norm)
         self.critic_opt.step(self.critic, grads, active, self.lr_scale)
 
-        mu, var, _, cache = stacked.Actor.forward(self.actor, seq["obs"], state0, seq["starts"])
+        mu, var = seq["mu"], seq["var"]
         loss, dmu, dvar = policy_loss_grads(seq["x"], mu, var, advantage, cfg.entropy_coef)
-        grads = stacked.Actor.backward(self.actor, cache, dmu, dvar)
+        grads = stacked.Actor.backward(self.actor, actor_cache, dmu, dvar)
         stacked.clip_grad_norm(grads, cfg.max_grad_norm)
         self.actor_opt.step(self.actor, grads, active, self.lr_scale)
         per_row = steps * n

@@ -150,6 +150,23 @@ class Actor:
         return unstack(mu), unstack(var), (h, c), cache
 
     @staticmethod
+    def join(caches: list[dict]) -> dict:
+        """The cache `forward` returns for a whole sequence, from the caches of its steps run one at a time
+        (a rollout's): rows and steps never mix in `forward`, so it is the same bytes, and an update can
+        reuse the rollout's forward passes instead of running them again."""
+        _, count, n = caches[0]["shape"]
+
+        def rows(values: list[np.ndarray]) -> np.ndarray:
+            return np.concatenate(values, axis=1)  # (L, T*N, ...): step-major, as `forward` orders rows
+
+        layers = range(len(caches[0]["inputs"]))
+        return {"inputs": [rows([c["inputs"][k] for c in caches]) for k in layers],
+                "pre": [rows([c["pre"][k] for c in caches]) for k in layers],
+                "shape": (len(caches), count, n),
+                **{key: rows([c[key] for c in caches]) for key in ("lstm_in", "y", "mu", "z_var")},
+                **{key: [v for c in caches for v in c[key]] for key in ("keeps", "h_prev", "c_prev", "acts", "cells")}}
+
+    @staticmethod
     def backward(p: Params, cache: dict, dmu: np.ndarray, dvar: np.ndarray) -> Params:
         """Parameter gradients for loss gradients `dmu`, `dvar` (T, L, N); the initial state is a constant."""
         steps, count, n = cache["shape"]
