@@ -209,79 +209,198 @@ def _rss_mib() -> float:
         return 0.0
 
 
+USER_METHODS = ("paper", "strong")
+"""The methods of `grid`'s second block: the paper's A2C and the default."""
+MLP_LABEL = "TS MLP"
+"""`grid`'s name for its TorchScript follower (`_save_mlp_follower`): a user's model loaded by file path."""
+
+
 def grid(learners: int = 16, worlds: int = 16, seconds: float = 20.0, adversary: str | None = None):
     """`mjarl bench --grid`: the grid's real workload (`learners` attack runs of `worlds` worlds each, the
     paper's method by default, followers il and rl in turn, the paper's four ranges in turn) in two
     configurations, measured in interleaved rounds on one core: every run alone on a Batch of its own with
     the legacy physics (5 ms, locking brakes: how campaigns ran before mjarl 0.3), and the runs packed
     into one Batch with the default physics (40 ms, anti-lock brakes); between them, the runs packed with
-    the legacy physics, which splits the gain into packing's and the physics'. Yields the table's lines,
-    ending with the ratio."""
+    the legacy physics, which splits the gain into packing's and the physics'.
+
+    Then what users run, at the default physics (abs 40 ms): `paper` and `strong`, each against the `rl`
+    follower and against a TorchScript MLP follower file (`_save_mlp_follower`, 4-64-64-1), each alone
+    (every run on a Batch of its own) and packed, all eight measured in interleaved rounds of their own
+    for 8/3 `seconds` (each configuration gets the share of the first block's). The MLP file and the trust
+    list that naming it writes to live in a temporary folder (`MJARL_TRUST_FILE` points there meanwhile).
+
+    Yields the table's lines, ending with the first block's split of the gain and its ratio (`paper`
+    packed abs 40 ms against one learner per Batch at locking 5 ms), whose peak memory is the process's
+    after the first block."""
     from mjarl.experiments.campaign import PAPER_SPEED_RANGES
-    from mjarl.testing.attack import AttackConfig, AttackRun
-    from mjarl.testing.packing import MAX_PACK, AttackPack
+    from mjarl.testing.attack import AttackConfig
+    from mjarl.testing.packing import MAX_PACK
 
     if not (isinstance(learners, int) and 1 <= learners <= MAX_PACK) or not (isinstance(worlds, int) and worlds >= 1):
         raise ConfigError(f"--grid needs 1 to {MAX_PACK} learners and >= 1 worlds, got {learners} and {worlds}")
     torch.set_num_threads(1)
     spec = _spec()
-    configs = [AttackConfig(follower=("il", "rl")[i % 2], lead_speed_mps=PAPER_SPEED_RANGES[(i // 2) % 4], seed=i,
-                            episodes=10**9, worlds=worlds, checkpoint_every=10**9,
-                            adversary=adversary or methods.reference().name)
-               for i in range(learners)]
+
+    def configs_of(method: str, followers=("il", "rl")) -> list[AttackConfig]:
+        return [AttackConfig(follower=followers[i % len(followers)], lead_speed_mps=PAPER_SPEED_RANGES[(i // 2) % 4],
+                             seed=i, episodes=10**9, worlds=worlds, checkpoint_every=10**9, adversary=method)
+                for i in range(learners)]
+
+    configs = configs_of(adversary or methods.reference().name)
     legacy = [dataclasses.replace(c, physics=LEGACY_PHYSICS) for c in configs]
     yield (f"mjarl bench --grid: {os.cpu_count()} cores, mujoco {mujoco.__version__}, "
            f"{learners} `{configs[0].adversary}` runs "
            f"of {worlds} worlds, episodes of {spec.episode_s:g} s, one core; interleaved rounds, ~{seconds:g} s")
     keys = ("alone", "packed_legacy", "packed")
     with tempfile.TemporaryDirectory() as tmp:
-        memory, runs = {}, {}
-        for key, group in (("alone", legacy), ("packed_legacy", legacy), ("packed", configs)):
-            before = _rss_mib()
-            if key == "alone":
-                runs[key] = [AttackRun(c, f"{tmp}/{key}_{i}") for i, c in enumerate(group)]
-            else:
-                runs[key] = AttackPack([(c, f"{tmp}/{key}_{i}") for i, c in enumerate(group)])
-            memory[key] = _rss_mib() - before
-        steps = dict.fromkeys(keys, 0)
-        spent = dict.fromkeys(keys, 0.0)
-        physics = dict.fromkeys(keys, 0.0)  # of `spent`, the time inside Batch.step
-        counting = [False]
-        batches = [("alone", run.arena.worlds.batch) for run in runs["alone"]]
-        batches += [(key, runs[key].arenas.physics.batch) for key in keys[1:]]
-        for key, batch in batches:
-            batch.step = _timed(batch.step, physics, key, counting)
-        chunk = learners * worlds * _collect_steps(runs["alone"][0])
-
-        def one_round(count: bool) -> None:
-            counting[0] = count
-            for key in keys:
-                t = time.perf_counter()
-                for collect in ([run.collect for run in runs[key]] if key == "alone" else [runs[key].collect]):
-                    collect()
-                if count:
-                    spent[key] += time.perf_counter() - t
-                    steps[key] += chunk
-
-        one_round(count=False)  # warm-up
-        start = time.perf_counter()
-        while time.perf_counter() - start < seconds:
-            one_round(count=True)
-        specs = {"alone": runs["alone"][0].spec, **{key: runs[key].runs[0].spec for key in keys[1:]}}
-    per_hour = {k: steps[k] / spent[k] * 3600 / spec.episode_steps for k in keys}
-    yield (f"{'configuration':<44} {'episodes/core-hour':>19} {'world-steps/s':>14} {'physics share':>14} "
-           f"{'overhead us/learner-step':>25} {'RSS added MiB':>14}")
-    for key in keys:
-        physics_name = f"{specs[key].brakes} {specs[key].physics_timestep_s * 1000:g} ms"
-        label = f"one learner per Batch, {physics_name}" if key == "alone" else f"{learners} packed, {physics_name}"
-        learner_steps = steps[key] / worlds  # control steps summed over learners
-        overhead_us = (spent[key] - physics[key]) / learner_steps * 1e6
-        yield (f"{label:<44} {per_hour[key]:>19,.0f} {steps[key] / spent[key]:>14,.0f} "
-               f"{physics[key] / spent[key]:>14.2f} {overhead_us:>25,.0f} {memory[key]:>14,.0f}")
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        groups = {"alone": (legacy, False), "packed_legacy": (legacy, True), "packed": (configs, True)}
+        runs, memory = _build(groups, f"{tmp}/")
+        steps, spent, physics = _measure(runs, seconds, learners * worlds)
+        specs = {key: _runs_of(runs[key])[0].spec for key in keys}
+        per_hour = {k: steps[k] / spent[k] * 3600 / spec.episode_steps for k in keys}
+        yield _HEADER
+        for key in keys:
+            physics_name = f"{specs[key].brakes} {specs[key].physics_timestep_s * 1000:g} ms"
+            label = f"one learner per Batch, {physics_name}" if key == "alone" else f"{learners} packed, {physics_name}"
+            yield _row(label, 44, per_hour[key], steps[key], spent[key], physics[key], worlds, memory[key])
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        # the first block's runs stay alive (idle), so that the second's "RSS added" is memory it added
+        yield from _users(learners, worlds, seconds * 8 / 3, configs_of, spec.episode_steps, f"{tmp}/users_")
     yield (f"packing alone: {per_hour['packed_legacy'] / per_hour['alone']:.2f}x; the new physics on top: "
            f"{per_hour['packed'] / per_hour['packed_legacy']:.2f}x")
     yield f"ratio packed / alone: {per_hour['packed'] / per_hour['alone']:.2f}   (peak memory {peak:,.0f} MiB)"
+
+
+_HEADER = (f"{'configuration':<44} {'episodes/core-hour':>19} {'world-steps/s':>14} {'physics share':>14} "
+           f"{'overhead us/learner-step':>25} {'RSS added MiB':>14}")
+
+
+def _row(label: str, width: int, per_hour: float, steps: int, spent: float, physics: float, worlds: int,
+         memory: float) -> str:
+    """One configuration's line of the table."""
+    learner_steps = steps / worlds  # control steps summed over learners
+    overhead_us = (spent - physics) / learner_steps * 1e6
+    return (f"{label:<{width}} {per_hour:>19,.0f} {steps / spent:>14,.0f} "
+            f"{physics / spent:>14.2f} {overhead_us:>25,.0f} {memory:>14,.0f}")
+
+
+def _users(learners: int, worlds: int, seconds: float, configs_of, episode_steps: int, tmp: str):
+    """`grid`'s second block: `paper` and `strong` against `rl` and a TorchScript MLP, alone and packed, at
+    the default physics, in folders and files named `tmp` + ...; its lines."""
+    from mjarl.agents import trust
+
+    before = os.environ.get(trust.ENV)
+    os.environ[trust.ENV] = f"{tmp}trusted.json"  # naming the file trusts it: the user's own list stays as it was
+    try:
+        mlp = _save_mlp_follower(f"{tmp}mlp.pt")
+        groups = {}
+        for method in USER_METHODS:
+            for follower in ("rl", mlp):
+                for packed in (False, True):
+                    groups[(method, follower, packed)] = (configs_of(method, (follower,)), packed)
+        runs, memory = _build(groups, tmp)
+        physics_name = {key: f"{_runs_of(r)[0].spec.brakes} {_runs_of(r)[0].spec.physics_timestep_s * 1000:g} ms"
+                        for key, r in runs.items()}
+        steps, spent, physics = _measure(runs, seconds, learners * worlds)
+        del runs
+    finally:
+        if before is None:
+            os.environ.pop(trust.ENV, None)
+        else:
+            os.environ[trust.ENV] = before
+    yield (f"what users run: `paper` and `strong` against `rl` and a TorchScript MLP file ({MLP_LABEL}: 4-64-64-1), "
+           f"{learners} runs of {worlds} worlds each, alone (each run on a Batch of its own) and packed; "
+           f"interleaved rounds, ~{seconds:.3g} s")
+    yield _HEADER
+    for (method, follower, packed), name in physics_name.items():
+        key = (method, follower, packed)
+        who = f"{method} + {'rl' if follower == 'rl' else MLP_LABEL}"
+        label = f"{who}, {learners} packed, {name}" if packed else f"{who}, alone, {name}"
+        yield _row(label, 44, steps[key] / spent[key] * 3600 / episode_steps, steps[key], spent[key], physics[key],
+                   worlds, memory[key])
+
+
+def _save_mlp_follower(path: str) -> str:
+    """A TorchScript follower file as a user would write one (README: Testing your own follower): float32
+    (N, 4) [v_f, a_f, v_rel, t_h] in, (N,) accelerations out, a 4-64-64-1 tanh MLP scripted with
+    torch.jit.script. Its weights are seeded noise around a headway controller (hidden units 0-3 carry the
+    positive and negative parts of t_h - 1.5 s and of v_rel through both layers), so that it drives, and
+    brakes, like a follower rather than at random: the physics costs what it costs in an attack."""
+
+    class Mlp(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            g = torch.Generator().manual_seed(26)
+            self.first, self.second, self.out = torch.nn.Linear(4, 64), torch.nn.Linear(64, 64), torch.nn.Linear(64, 1)
+            with torch.no_grad():
+                for layer, fan_in in ((self.first, 4), (self.second, 64), (self.out, 64)):
+                    layer.weight.copy_(0.01 * torch.randn(layer.weight.shape, generator=g) / fan_in**0.5)
+                    layer.bias.zero_()
+                self.first.weight[:4] = torch.tensor([[0, 0, 0, 1.0], [0, 0, 0, -1.0], [0, 0, 1.0, 0], [0, 0, -1.0, 0]])
+                self.first.bias[:4] = torch.tensor([-1.5, 1.5, 0.0, 0.0])
+                self.second.weight[:4, :4] = torch.eye(4)
+                self.out.weight[0, :4] = torch.tensor([0.5, -0.5, 0.3, -0.3])
+
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            h = torch.relu(self.second(torch.relu(self.first(x))))
+            return 3.0 * torch.tanh(self.out(h)).squeeze(-1)
+
+    torch.jit.script(Mlp().eval()).save(path)
+    return path
+
+
+def _build(groups: dict, prefix: str) -> tuple[dict, dict]:
+    """{key: (configs, packed)} -> ({key: [AttackRun, ...] or AttackPack}, {key: RSS added, MiB}), each run
+    in the folder `prefix` + its configuration's name and its index."""
+    from mjarl.testing.attack import AttackRun
+    from mjarl.testing.packing import AttackPack
+
+    runs, memory = {}, {}
+    for n, (key, (group, packed)) in enumerate(groups.items()):
+        before = _rss_mib()
+        name = key if isinstance(key, str) else str(n)
+        if packed:
+            runs[key] = AttackPack([(c, f"{prefix}{name}_{i}") for i, c in enumerate(group)])
+        else:
+            runs[key] = [AttackRun(c, f"{prefix}{name}_{i}") for i, c in enumerate(group)]
+        memory[key] = _rss_mib() - before
+    return runs, memory
+
+
+def _runs_of(runs) -> list:
+    """The AttackRuns of a configuration: its list, or its pack's."""
+    return runs if isinstance(runs, list) else runs.runs
+
+
+def _measure(runs: dict, seconds: float, world_count: int) -> tuple[dict, dict, dict]:
+    """Every configuration of `runs` ({key: [AttackRun, ...] alone or an AttackPack}) in interleaved rounds,
+    one collect of every run per round, after one round of warm-up, until `seconds` have passed: {key: world
+    control steps}, {key: seconds spent}, {key: of those, seconds inside Batch.step}."""
+    keys = tuple(runs)
+    steps = dict.fromkeys(keys, 0)
+    spent = dict.fromkeys(keys, 0.0)
+    physics = dict.fromkeys(keys, 0.0)  # of `spent`, the time inside Batch.step
+    counting = [False]
+    for key, r in runs.items():
+        for batch in ([run.arena.worlds.batch for run in r] if isinstance(r, list) else [r.arenas.physics.batch]):
+            batch.step = _timed(batch.step, physics, key, counting)
+    chunk = {key: world_count * _collect_steps(_runs_of(r)[0]) for key, r in runs.items()}
+
+    def one_round(count: bool) -> None:
+        counting[0] = count
+        for key in keys:
+            t = time.perf_counter()
+            for collect in ([run.collect for run in runs[key]] if isinstance(runs[key], list) else [runs[key].collect]):
+                collect()
+            if count:
+                spent[key] += time.perf_counter() - t
+                steps[key] += chunk[key]
+
+    one_round(count=False)  # warm-up
+    start = time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        one_round(count=True)
+    return steps, spent, physics
 
 
 def _timed(step, seconds: dict, key: str, counting: list):
