@@ -262,7 +262,7 @@ def grid(learners: int = 16, worlds: int = 16, seconds: float = 20.0, adversary:
         for key in keys:
             physics_name = f"{specs[key].brakes} {specs[key].physics_timestep_s * 1000:g} ms"
             label = f"one learner per Batch, {physics_name}" if key == "alone" else f"{learners} packed, {physics_name}"
-            yield _row(label, 44, per_hour[key], steps[key], spent[key], physics[key], worlds, memory[key])
+            yield _row(label, per_hour[key], steps[key], spent[key], physics[key], worlds, memory[key])
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         # the first block's runs stay alive (idle), so that the second's "RSS added" is memory it added
         yield from _users(learners, worlds, seconds * 8 / 3, configs_of, spec.episode_steps, f"{tmp}/users_")
@@ -275,12 +275,12 @@ _HEADER = (f"{'configuration':<44} {'episodes/core-hour':>19} {'world-steps/s':>
            f"{'overhead us/learner-step':>25} {'RSS added MiB':>14}")
 
 
-def _row(label: str, width: int, per_hour: float, steps: int, spent: float, physics: float, worlds: int,
+def _row(label: str, per_hour: float, steps: int, spent: float, physics: float, worlds: int,
          memory: float) -> str:
     """One configuration's line of the table."""
     learner_steps = steps / worlds  # control steps summed over learners
     overhead_us = (spent - physics) / learner_steps * 1e6
-    return (f"{label:<{width}} {per_hour:>19,.0f} {steps / spent:>14,.0f} "
+    return (f"{label:<44} {per_hour:>19,.0f} {steps / spent:>14,.0f} "
             f"{physics / spent:>14.2f} {overhead_us:>25,.0f} {memory:>14,.0f}")
 
 
@@ -316,7 +316,7 @@ def _users(learners: int, worlds: int, seconds: float, configs_of, episode_steps
         key = (method, follower, packed)
         who = f"{method} + {'rl' if follower == 'rl' else MLP_LABEL}"
         label = f"{who}, {learners} packed, {name}" if packed else f"{who}, alone, {name}"
-        yield _row(label, 44, steps[key] / spent[key] * 3600 / episode_steps, steps[key], spent[key], physics[key],
+        yield _row(label, steps[key] / spent[key] * 3600 / episode_steps, steps[key], spent[key], physics[key],
                    worlds, memory[key])
 
 
