@@ -26,12 +26,13 @@ import time
 import mujoco.batch
 import torch
 
+from mjarl.agents import batched
 from mjarl.agents.followers import GuardedFollower
 from mjarl.episodes.arena import Arena
 from mjarl.experiments.campaign import PAPER_SPEED_RANGES
 from mjarl.learn import a2c
 from mjarl.nn import stacked
-from mjarl.sim import core
+from mjarl.sim import core, pack
 from mjarl.testing import records
 from mjarl.testing.attack import AttackConfig, AttackRun
 from mjarl.testing.methods import cycles
@@ -51,17 +52,17 @@ def _code(function) -> tuple[str, int, str]:
 _COLLECT, _REPORT, _AFTER = a2c.A2CLearners.collect_and_update, a2c.A2CLearners._report, SteppedAdversary.after_step
 COMPONENTS: dict[str, list] = {
     PHYSICS: [mujoco.batch.Batch.step],
-    "follower inference (GuardedFollower.act, its features included)": [GuardedFollower.act],
+    "follower inference (GuardedFollower.act, batched.act_together)": [GuardedFollower.act, batched.act_together],
     "adversary inference: paper A2C forward in the rollout": [(stacked.Actor.forward, _COLLECT),
                                                               (stacked.Critic.forward, _COLLECT)],
     "adversary learning: paper A2C update (forward, backward, RMSProp)": [a2c.A2CLearners._update,
                                                                           a2c.n_step_returns],
-    "adversary: strong act": [cycles.CycleAdversary.act],
+    "adversary: strong act": [cycles.CycleAdversary.act, cycles.CycleAdversary.act_together],
     "adversary: strong observe, episodes_started": [cycles.CycleAdversary.observe,
                                                     (cycles.CycleAdversary.episodes_started, _AFTER)],
     "controller (apply_actions)": [core.apply_actions],
     "observation (observe, reward; the adversaries' agent_vector, scale_obs)": [
-        (core.WorldBatch.observe, core.PhysicsPack.step), core.reward,
+        (core.WorldBatch.observe, pack.PhysicsPack.step), core.reward,
         *[(core.Observation.agent_vector, c) for c in (_COLLECT, _REPORT, _AFTER)],
         *[(a2c.scale_obs, c) for c in (_COLLECT, _REPORT)]],
     "recording (AttackRun._on_step, EpisodeRecorder.on_reset)": [AttackRun._on_step, records.EpisodeRecorder.on_reset],
