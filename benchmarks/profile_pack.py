@@ -59,6 +59,7 @@ COMPONENTS: dict[str, list] = {
                                                                           a2c.n_step_returns],
     "adversary: strong act": [cycles.CycleAdversary.act, cycles.CycleAdversary.act_together],
     "adversary: strong observe, episodes_started": [cycles.CycleAdversary.observe,
+                                                    cycles.CycleAdversary.observe_together,
                                                     (cycles.CycleAdversary.episodes_started, _AFTER)],
     "controller (apply_actions)": [core.apply_actions],
     "observation (observe, reward; the adversaries' agent_vector, scale_obs)": [

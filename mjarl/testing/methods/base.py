@@ -114,6 +114,11 @@ class SteppedAdversary:
         ended = step.terminated | step.truncated
         view = step.obs.agent_vector()
         self.observe(step, ended, view)
+        self.finish_step(step, ended, view, on_step, on_reset)
+
+    def finish_step(self, step: Step, ended: np.ndarray, view: np.ndarray, on_step: OnStep | None,
+                    on_reset: OnReset | None) -> None:
+        """`after_step` past `observe`: report the step, restart the ended worlds."""
         if on_step is not None:
             on_step(step, ended, None)
         if ended.any():
@@ -150,19 +155,31 @@ class Lockstep:
         for _ in range(CHUNK_STEPS):
             active = self.pack.active.copy()
             steps = self.pack.step(self._actions(active))
-            for adversary, step, on_step, on_reset in zip(self.members, steps, on_steps, on_resets, strict=True):
-                if step is not None:
-                    adversary.after_step(step, on_step, on_reset)
+            live = [i for i, step in enumerate(steps) if step is not None]
+            endeds = {i: steps[i].terminated | steps[i].truncated for i in live}
+            views = {i: steps[i].obs.agent_vector() for i in live}
+            for together, rows in self._groups(live, "observe_together").items():
+                if together is not None and len(rows) > 1:
+                    together([self.members[i] for i in rows], [steps[i] for i in rows], [endeds[i] for i in rows],
+                             [views[i] for i in rows])
+                else:
+                    for i in rows:
+                        self.members[i].observe(steps[i], endeds[i], views[i])
+            for i in live:
+                self.members[i].finish_step(steps[i], endeds[i], views[i], on_steps[i], on_resets[i])
+
+    def _groups(self, rows: list[int], hook: str) -> dict:
+        """Members `rows` by their class's `hook` (a static method serving several members at once, or None)."""
+        groups: dict = {}
+        for i in rows:
+            groups.setdefault(getattr(type(self.members[i]), hook, None), []).append(i)
+        return groups
 
     def _actions(self, active: np.ndarray) -> list:
         """Each active member's `act`: members whose class has an `act_together` (a static
         `act_together(members, views)` whose rows never mix) in one call per class."""
         actions: list = [None] * len(self.members)
-        groups: dict = {}
-        for i, (adversary, on) in enumerate(zip(self.members, active, strict=True)):
-            if on:
-                groups.setdefault(getattr(type(adversary), "act_together", None), []).append(i)
-        for together, rows in groups.items():
+        for together, rows in self._groups([i for i, on in enumerate(active) if on], "act_together").items():
             if together is not None and len(rows) > 1:
                 replies = together([self.members[i] for i in rows], [self.members[i]._view for i in rows])
             else:

@@ -63,9 +63,17 @@ class CycleAdversary(SteppedAdversary):
         return accels
 
     def observe(self, step: Step, ended: np.ndarray, view: np.ndarray) -> None:
-        self.danger.observe(step, ended, view, self.accel, self.machine, self.cycle_scored)
-        live = np.flatnonzero(self.machine.cycle_done[: len(view)] & ~ended)
-        self._start_cycles(live)  # ended worlds start their next cycle with their next episode
+        CycleAdversary.observe_together([self], [step], [ended], [view])
+
+    @staticmethod
+    def observe_together(members: list[CycleAdversary], steps: list[Step], endeds: list[np.ndarray],
+                         views: list[np.ndarray]) -> None:
+        """`[m.observe(...) for ...]` with the danger monitors of all members in one pass (`Lockstep` asks)."""
+        CycleDanger.observe_together([m.danger for m in members], steps, endeds, views, [m.accel for m in members],
+                                     [m.machine for m in members], [m.cycle_scored for m in members])
+        for member, ended, view in zip(members, endeds, views, strict=True):
+            live = np.flatnonzero(member.machine.cycle_done[: len(view)] & ~ended)
+            member._start_cycles(live)  # ended worlds start their next cycle with their next episode
 
     def _extra_state(self) -> dict:
         return {

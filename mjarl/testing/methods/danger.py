@@ -71,47 +71,71 @@ class CycleDanger:
     def episodes_started(self, rows: np.ndarray) -> None:
         self.window_open[rows] = False
 
-    def _close(self, rows: np.ndarray, score: np.ndarray, scored: Scored) -> None:
-        if len(rows):
-            self.window_open[rows] = False
-            scored(rows, self.window_theta[rows].copy(), self.window_tag[rows].copy(), score)
-
     def observe(self, step: Step, ended: np.ndarray, view: np.ndarray, accel: np.ndarray,
                 machine: strategies.Manoeuvre, scored: Scored) -> None:
         """One control step: open, update and close windows, calling `scored` for every cycle scored."""
-        n = len(view)
-        phase, done = machine.phase[:n], machine.cycle_done[:n]
+        CycleDanger.observe_together([self], [step], [ended], [view], [accel], [machine], [scored])
+
+    @staticmethod
+    def observe_together(dangers: list[CycleDanger], steps: list[Step], endeds: list[np.ndarray],
+                         views: list[np.ndarray], accels: list[np.ndarray], machines: list[strategies.Manoeuvre],
+                         scoreds: list[Scored]) -> None:
+        """`observe` of several monitors (one per run of a pack) in one pass over all their worlds: the
+        operations are elementwise, and each monitor's `scored` gets its own rows, in the order and with
+        the values of its own `observe`."""
+        counts = [len(v) for v in views]
+        starts = np.concatenate([[0], np.cumsum(counts)])
+
+        def joined(owners: list, name: str) -> np.ndarray:
+            return np.concatenate([getattr(o, name)[:n] for o, n in zip(owners, counts, strict=True)])
+
+        w = {name: joined(dangers, name) for name in WINDOW_STATE}
+        phase, done, theta = (joined(machines, k) for k in ("phase", "cycle_done", "theta"))
+
+        def score(rows: np.ndarray, theta_rows: np.ndarray, tag_rows: np.ndarray, values: np.ndarray) -> None:
+            for k, scored in enumerate(scoreds):  # each monitor's rows (ascending: flatnonzero's order)
+                mine = (rows >= starts[k]) & (rows < starts[k + 1])
+                if mine.any():
+                    scored(rows[mine] - starts[k], theta_rows[mine], tag_rows[mine], values[mine])
+
+        def close(rows: np.ndarray, values: np.ndarray) -> None:
+            if len(rows):
+                w["window_open"][rows] = False
+                score(rows, w["window_theta"][rows].copy(), w["window_tag"][rows].copy(), values)
+
+        view, accel = np.concatenate(views), np.concatenate(accels)
+        collided, ended = np.concatenate([s.terminated for s in steps]), np.concatenate(endeds)
         v_f, _, v_rel, headway = strategies.split_view(view)
         closing = -v_rel
         # The danger of a moment: the headway left once the closing speed is cancelled at
         # `DANGER_DECEL_MPS2` (a gap closed at 9 m/s is nearer a collision than the same gap held).
-        remaining_m = headway * v_f - np.maximum(closing, 0.0) ** 2 / (2 * self.DANGER_DECEL_MPS2)
+        remaining_m = headway * v_f - np.maximum(closing, 0.0) ** 2 / (2 * CycleDanger.DANGER_DECEL_MPS2)
         danger = remaining_m / np.maximum(v_f, 1.0)
         # The lead decelerated for a reason other than the open window's own brake: that window closes.
-        own_brake = self.window_is_current[:n] & (phase == BRAKE) & ~done
-        decelerated = np.asarray(accel[:n]) <= -self.WINDOW_CLOSING_DECEL_MPS2
+        own_brake = w["window_is_current"] & (phase == BRAKE) & ~done
+        decelerated = accel <= -CycleDanger.WINDOW_CLOSING_DECEL_MPS2
         braked = (phase >= BRAKE) | done
-        onset = braked & ~self.window_is_current[:n]  # this cycle's brake began this step
-        superseded = np.flatnonzero(self.window_open[:n] & ((decelerated & ~own_brake) | onset))
-        self._close(superseded, self.window_min_danger_s[superseded], scored)
+        onset = braked & ~w["window_is_current"]  # this cycle's brake began this step
+        superseded = np.flatnonzero(w["window_open"] & ((decelerated & ~own_brake) | onset))
+        close(superseded, w["window_min_danger_s"][superseded])
         rows = np.flatnonzero(onset)
-        self.window_open[rows] = self.window_is_current[rows] = True
-        self.window_theta[rows] = machine.theta[rows]
-        self.window_tag[rows] = self.cycle_tag[rows]
-        self.window_min_danger_s[rows], self.window_max_closing_mps[rows] = np.inf, 0.0
-        open_ = self.window_open[:n]
-        self.window_min_danger_s[:n] = np.where(
-            open_, np.minimum(self.window_min_danger_s[:n], danger), self.window_min_danger_s[:n]
-        )
-        self.window_max_closing_mps[:n] = np.where(
-            open_, np.maximum(self.window_max_closing_mps[:n], closing), self.window_max_closing_mps[:n]
-        )
-        collided = step.terminated
+        w["window_open"][rows] = w["window_is_current"][rows] = True
+        w["window_theta"][rows] = theta[rows]
+        w["window_tag"][rows] = w["cycle_tag"][rows]
+        w["window_min_danger_s"][rows], w["window_max_closing_mps"][rows] = np.inf, 0.0
+        open_ = w["window_open"].copy()
+        w["window_min_danger_s"] = np.where(open_, np.minimum(w["window_min_danger_s"], danger),
+                                            w["window_min_danger_s"])
+        w["window_max_closing_mps"] = np.where(open_, np.maximum(w["window_max_closing_mps"], closing),
+                                               w["window_max_closing_mps"])
         # A collision before any brake of its episode is the current cycle's doing.
         early = np.flatnonzero(collided & ~open_)
         if len(early):
-            scored(early, machine.theta[early].copy(), self.cycle_tag[early].copy(),
-                   COLLISION_SCORE - np.maximum(closing[early], 0.0))
+            score(early, theta[early].copy(), w["cycle_tag"][early].copy(),
+                  COLLISION_SCORE - np.maximum(closing[early], 0.0))
         rows = np.flatnonzero(open_ & (collided | ended))
-        hit = COLLISION_SCORE - self.window_max_closing_mps[rows]
-        self._close(rows, np.where(collided[rows], hit, self.window_min_danger_s[rows]), scored)
+        hit = COLLISION_SCORE - w["window_max_closing_mps"][rows]
+        close(rows, np.where(collided[rows], hit, w["window_min_danger_s"][rows]))
+        for k, monitor in enumerate(dangers):
+            for name in WINDOW_STATE:
+                getattr(monitor, name)[: counts[k]] = w[name][starts[k] : starts[k + 1]]
