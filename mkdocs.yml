@@ -28,6 +28,7 @@ nav:
       - Plausibility of the lead: plausibility.md
       - The mildest crashing lead: minimize.md
       - Throughput: performance.md
+      - Where a packed run's time goes: profile.md
   - Run reports:
       - power, every method: power/power.md
       - power, targets: power_targets/power.md
