@@ -87,7 +87,7 @@ class CycleDanger:
         starts = np.concatenate([[0], np.cumsum(counts)])
 
         def joined(owners: list, name: str) -> np.ndarray:
-            return np.concatenate([getattr(o, name)[:n] for o, n in zip(owners, counts, strict=True)])
+            return _rows([getattr(o, name)[:n] for o, n in zip(owners, counts, strict=True)])
 
         w = {name: joined(dangers, name) for name in WINDOW_STATE}
         phase, done, theta = (joined(machines, k) for k in ("phase", "cycle_done", "theta"))
@@ -103,8 +103,8 @@ class CycleDanger:
                 w["window_open"][rows] = False
                 score(rows, w["window_theta"][rows].copy(), w["window_tag"][rows].copy(), values)
 
-        view, accel = np.concatenate(views), np.concatenate(accels)
-        collided, ended = np.concatenate([s.terminated for s in steps]), np.concatenate(endeds)
+        view, accel = _rows(views), np.asarray(_rows(accels))
+        collided, ended = _rows([s.terminated for s in steps]), _rows(endeds)
         v_f, _, v_rel, headway = strategies.split_view(view)
         closing = -v_rel
         # The danger of a moment: the headway left once the closing speed is cancelled at
@@ -139,3 +139,8 @@ class CycleDanger:
         for k, monitor in enumerate(dangers):
             for name in WINDOW_STATE:
                 getattr(monitor, name)[: counts[k]] = w[name][starts[k] : starts[k + 1]]
+
+
+def _rows(arrays: list[np.ndarray]) -> np.ndarray:
+    """The arrays' rows end to end; a single array as it is (a monitor alone works on its own arrays)."""
+    return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
