@@ -9,9 +9,11 @@ user's follower among them, acts alone, with the batch it always had (its replay
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 
-from mjarl.agents.followers import FollowerError, GuardedFollower
+from mjarl.agents.followers import GuardedFollower
 from mjarl.sim.core import Observation
 
 
@@ -28,11 +30,9 @@ def act_together(drivers: list, observations: list[Observation]) -> list[np.ndar
         if len(members) < 2:
             continue
         inners = [drivers[i].inner if isinstance(drivers[i], GuardedFollower) else drivers[i] for i in members]
-        try:
+        first = drivers[members[0]]
+        with first.naming_errors() if isinstance(first, GuardedFollower) else contextlib.nullcontext():
             raws = kind.act_together(inners, [observations[i] for i in members])
-        except Exception as exc:  # as GuardedFollower.act names it
-            raise FollowerError(f"follower {drivers[members[0]].name!r} raised {type(exc).__name__} in act(): "
-                                f"{(str(exc).splitlines() or [''])[0]}") from exc
         for i, raw in zip(members, raws, strict=True):
             driver = drivers[i]
             replies[i] = driver.check(observations[i], raw) if isinstance(driver, GuardedFollower) else raw

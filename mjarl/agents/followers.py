@@ -42,10 +42,12 @@ interface checks live in `mjarl.agents.interface`, below both.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import re
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
@@ -218,12 +220,19 @@ class GuardedFollower:
 
     def act(self, obs: Observation) -> np.ndarray:
         """The inner follower's commands, validated; non-finite ones are failures."""
-        try:
+        with self.naming_errors():
             raw = self.inner.act(obs)
-        except Exception as exc:  # a bug or a crash inside the follower under test: name it, in one line
+        return self.check(obs, raw)
+
+    @contextlib.contextmanager
+    def naming_errors(self) -> Iterator[None]:
+        """An exception of the inner follower's `act` (a bug or a crash in the follower under test) as a
+        one-line `FollowerError` naming it (`mjarl.agents.batched` asks several at once under it too)."""
+        try:
+            yield
+        except Exception as exc:
             detail = str(exc).splitlines()[0] if str(exc) else ""
             raise FollowerError(f"follower {self.name!r} raised {type(exc).__name__} in act(): {detail}") from exc
-        return self.check(obs, raw)
 
     def check(self, obs: Observation, raw: object) -> np.ndarray:
         """`act`'s checks of the inner follower's reply `raw` to `obs` (`mjarl.agents.batched` asks the
