@@ -16,7 +16,7 @@ from mjarl.testing.attack import AttackConfig, AttackRun
 from mjarl.testing.packing import AttackPack
 
 
-# --- the toy method: 20 lines, blank lines aside ---------------------------------------------------------------------------
+# --- the toy method: 20 lines, blank lines aside ------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
 class PulseConfig:
     period_s: float = 6.0
