@@ -88,7 +88,7 @@ def _rows(folder):
     return (folder / "episodes.csv").read_text()
 
 
-@pytest.mark.parametrize("adversary", ["paper", "strong", "random", "scripted", "cem"])
+@pytest.mark.parametrize("adversary", ["paper", "a2c", "strong", "random", "scripted", "cem"])
 def test_packed_runs_write_what_they_write_alone(tmp_path, adversary):
     configs = _configs(adversary)
     AttackPack([(c, tmp_path / f"packed_{i}") for i, c in enumerate(configs)]).run(progress=False)

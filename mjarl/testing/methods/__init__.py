@@ -13,6 +13,7 @@ only (checkpoints load with `weights_only=True`).
 | module | method |
 | --- | --- |
 | `paper` | the Table I A2C with an LSTM actor (`mjarl.learn.a2c`, machine-independent numerics) |
+| `a2c` | the same framework posed to learn: held target speeds, a record-headway reward, GAE (`mjarl.learn.held_a2c`) |
 | `random_lead` | `random`: uniform random accelerations within the limits, each held for a random 0.4-4 s |
 | `scripted` | random search over the strategy library: a random strategy and parameters per cycle |
 | `cem` | the cross-entropy method over open-loop lead profiles, one profile per episode |
@@ -43,7 +44,7 @@ from mjarl.testing.methods.registry import (
     unregister,
 )
 
-BUILT_IN = ("paper", "random_lead", "scripted", "cem", "strong")
+BUILT_IN = ("paper", "a2c", "random_lead", "scripted", "cem", "strong")
 """The modules of the methods mjarl ships, imported (and so registered) in this order: `mjarl adversaries`'."""
 for _module in BUILT_IN:
     importlib.import_module(f"mjarl.testing.methods.{_module}")

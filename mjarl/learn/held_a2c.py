@@ -1,0 +1,420 @@
+"""The paper's framework posed so that it learns: an advantage actor-critic with the Table I LSTM actor,
+trained online on every world of its run, whose decisions are held for seconds and whose reward counts
+only what gets the follower closer than it has been in the episode.
+
+Read top to bottom: the config, the reward and the returns, then `HeldA2C`, L learners (a pack; a run
+alone is a pack of one) that collect `n_decisions` decisions in every world with one network call per
+decision and make one critic and one actor update per rollout.
+
+Why each choice (docs/a2c.md measures what each adds, with seeds):
+
+- **Held decisions.** The Table I agent draws a new Gaussian acceleration every 40 ms, which the car's
+  inertia averages out: its exploration never brakes for seconds. Here one decision holds for
+  `decision_s`, so the initial policy already drives coherent manoeuvres, and gamma per decision sees
+  a whole set-up (pull away, the follower speeds up, brake) of tens of seconds.
+- **Target speed.** The held action is a target lead speed within the task's range, reached at up to
+  the task's acceleration limits (a proportional law with `speed_gain_per_s`); `action="accel"` holds
+  an acceleration instead. The lead's speed is v_f + v_rel of the paper's observation.
+- **Record reward.** Per decision, how much the episode's lowest t_h so far fell during it, plus
+  `collision_bonus_s` at a collision (t_h 0): an episode's return is its start t_h minus its lowest t_h
+  (plus the bonus), so the objective is the episode's minimum headway, and a set-up that opens the gap
+  costs nothing. The paper's min(1/t_h, 100) pays for staying close at every step, which punishes every
+  set-up that leads to a crash (`reward="inverse_headway"` keeps it, summed over the decision's seconds).
+- **An asymmetric critic.** The critic also sees the episode's lowest t_h so far and the elapsed share of
+  the episode (the record reward depends on both); the actor sees only the paper's [v_f, a_f, v_rel,
+  t_h]. An episode's end is terminal (the critic knows the time), so no bootstrap past it.
+- GAE over the rollout, advantages normalised per learner and update, gradient norms clipped.
+
+The numerics are `mjarl.nn.stacked`'s and `mjarl.nn.exact`'s (the same bytes on every x86-64 machine,
+alone or packed): every sum that feeds back into the weights is a fixed-order `exact.rows_sum`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from mjarl.episodes.arena import Arena
+from mjarl.errors import ConfigError, check_number
+from mjarl.learn.a2c import gaussian_entropy, policy_loss_grads, scale_obs
+from mjarl.nn import exact, nets, stacked
+
+ACTIONS = ("target_speed", "accel")
+REWARDS = ("record", "inverse_headway")
+VERSION = "a2c v1"
+"""The numerics and formulation of `HeldA2C`; a change that alters results gives a new version."""
+CONTEXT = 3
+"""The critic's inputs beyond the observation: the episode's lowest t_h so far (scaled as t_h is), the
+elapsed share of the episode and the road's friction."""
+
+
+@dataclasses.dataclass(frozen=True)
+class HeldA2CConfig:
+    """Settings of the `a2c` adversary (`mjarl adversaries --settings`)."""
+
+    decision_s: float = 1.0
+    """Seconds each decision is held (whole control steps; the action repeat)."""
+    action: str = "target_speed"
+    """What a decision holds: "target_speed" (a lead speed in the task's range, reached within its
+    acceleration limits) or "accel" (a lead acceleration in the task's limits, as the paper's action)."""
+    noise_hold_s: float = 10.0
+    """Seconds an exploration draw is kept, decision after decision (and redrawn when an episode starts):
+    the mean can change every decision while the noise keeps one direction for seconds, as SB3's gSDE
+    (`sde_sample_freq`) does; at `decision_s` the draws are independent, as the paper's are."""
+    speed_gain_per_s: float = 1.0
+    """Target speed: the lead's acceleration is this times (target - speed), within the limits."""
+    reward: str = "record"
+    """"record": the fall of the episode's lowest t_h during the decision, in s; "inverse_headway": the
+    paper's min(1/t_h, 100) summed over the decision's control steps, times the control step in s."""
+    collision_bonus_s: float = 1.0
+    """Added to a decision's reward when a collision ends the episode in it."""
+    gamma: float = 0.98
+    """Discount per decision."""
+    gae_lambda: float = 0.95
+    """lambda of the generalised advantage estimate (1: n-step returns to the rollout's end)."""
+    n_decisions: int = 8
+    """Decisions per world per update."""
+    actor_lr: float = 1e-3
+    """RMSProp learning rate of the actor."""
+    critic_lr: float = 1e-3
+    """RMSProp learning rate of the critic."""
+    sigma_start: float = 2.0
+    """Largest exploration spread at the first update, in units of the action's half-range: the actor's
+    variance head is capped at its square (no gradient beyond). Uncapped, the spread grows until most
+    draws land beyond the action's bounds and clip to bang-bang, where the mean controls nothing."""
+    sigma_end: float = 2.0
+    """The cap after `sigma_decay_updates` updates (geometric in between, constant after)."""
+    sigma_decay_updates: int = 150
+    """Updates over which the cap falls from `sigma_start` to `sigma_end`."""
+    entropy_coef: float = 1e-3
+    """Weight of the Gaussian entropy bonus."""
+    normalise_advantages: bool = True
+    """Scale each learner's advantages of an update to mean 0 and standard deviation 1."""
+    critic_context: bool = True
+    """The critic also sees the episode's lowest t_h so far and the elapsed share of the episode."""
+    max_grad_norm: float = 0.5
+    """Clip each network's gradient norm to this (0: no clipping)."""
+    rmsprop_alpha: float = 0.99
+    """RMSProp decay."""
+    rmsprop_eps: float = 1e-5
+    """RMSProp epsilon."""
+    hidden: int = 50
+    """Units of the fully connected layers (Table I: 50)."""
+    lstm: int = 16
+    """LSTM units of the actor (Table I: 16)."""
+
+    def __post_init__(self) -> None:
+        check_number("decision_s", self.decision_s, 0.04, 60.0)
+        if self.action not in ACTIONS:
+            raise ConfigError(f"a2c.action must be one of {ACTIONS}, got {self.action!r}")
+        if self.reward not in REWARDS:
+            raise ConfigError(f"a2c.reward must be one of {REWARDS}, got {self.reward!r}")
+        check_number("noise_hold_s", self.noise_hold_s, 0.04, 3600.0)
+        check_number("speed_gain_per_s", self.speed_gain_per_s, 0, 100, low_open=True)
+        check_number("collision_bonus_s", self.collision_bonus_s, 0, 1000)
+        check_number("gamma", self.gamma, 0, 1)
+        check_number("gae_lambda", self.gae_lambda, 0, 1)
+        check_number("n_decisions", self.n_decisions, 1, 10_000, integer=True)
+        for name in ("actor_lr", "critic_lr", "rmsprop_eps"):
+            check_number(name, getattr(self, name), 0, 1, low_open=True)
+        check_number("entropy_coef", self.entropy_coef, 0, 10)
+        check_number("sigma_start", self.sigma_start, 0, 100, low_open=True)
+        check_number("sigma_end", self.sigma_end, 0, 100, low_open=True)
+        check_number("sigma_decay_updates", self.sigma_decay_updates, 1, 10**9, integer=True)
+        check_number("max_grad_norm", self.max_grad_norm, 0, 1e6)
+        check_number("rmsprop_alpha", self.rmsprop_alpha, 0, 1)
+        for name in ("hidden", "lstm"):
+            check_number(name, getattr(self, name), 1, 100_000, integer=True)
+        for name in ("normalise_advantages", "critic_context"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"a2c.{name} must be true or false, got {getattr(self, name)!r}")
+
+    def decision_steps(self, control_timestep_s: float) -> int:
+        """Control steps per decision."""
+        return max(1, round(self.decision_s / control_timestep_s))
+
+    def variance_cap(self, updates: np.ndarray) -> np.ndarray:
+        """sigma's cap squared after `updates` updates, per learner."""
+        share = np.minimum(updates, self.sigma_decay_updates) / self.sigma_decay_updates
+        log_ratio = exact.log(np.array([self.sigma_end / self.sigma_start]))
+        sigma = self.sigma_start * exact.exp(share * log_ratio)
+        return sigma * sigma
+
+    def noise_decisions(self, control_timestep_s: float) -> int:
+        """Decisions an exploration draw is kept."""
+        return max(1, round(self.noise_hold_s / (self.decision_steps(control_timestep_s) * control_timestep_s)))
+
+
+def gae(
+    rewards: np.ndarray, ended: np.ndarray, values: np.ndarray, last_value: np.ndarray, gamma: float, lam: float
+) -> np.ndarray:
+    """Generalised advantages (Schulman et al. 2016) of (T, ...) rewards; an ended episode is terminal
+    (its next value is 0), `last_value` is V of the state after the rollout."""
+    advantages = np.empty_like(rewards)
+    running = np.zeros_like(last_value)
+    next_value = last_value
+    for t in range(rewards.shape[0] - 1, -1, -1):
+        live = ~ended[t]
+        delta = rewards[t] + gamma * np.where(live, next_value, 0.0) - values[t]
+        running = delta + gamma * lam * np.where(live, running, 0.0)
+        advantages[t] = running
+        next_value = values[t]
+    return advantages
+
+
+def normalised(advantages: np.ndarray) -> np.ndarray:
+    """(T, L, N) advantages scaled to mean 0, std 1 per learner, with fixed-order sums."""
+    steps, count, n = advantages.shape
+    flat = advantages.transpose(1, 0, 2).reshape(count, steps * n, 1)
+    mean = exact.rows_sum(flat)[:, 0] / (steps * n)
+    centred = advantages - mean[None, :, None]
+    sq = (centred * centred).transpose(1, 0, 2).reshape(count, steps * n, 1)
+    std = np.sqrt(exact.rows_sum(sq)[:, 0] / (steps * n))
+    return centred / (std[None, :, None] + 1e-8)
+
+
+StepFn = Callable[[list], list]
+"""Steps the learners' arenas: one acceleration array per learner (None: inactive) -> a `Step` per learner
+(None: inactive)."""
+
+
+def _initial(config: HeldA2CConfig, seeds: list[int], mid_x: float) -> tuple[dict, dict, list]:
+    """(stacked actor, stacked critic, samplers), each learner initialised from its seed alone."""
+    actors, critics, samplers = [], [], []
+    critic_inputs = 4 + (CONTEXT if config.critic_context else 0)
+    template_actor, template_critic = (
+        nets.Actor(4, config.hidden, config.lstm),
+        nets.Critic(critic_inputs, config.hidden),
+    )
+    for seed in seeds:
+        init, sampling = np.random.SeedSequence([seed, 0xA2C]).spawn(2)
+        rng = np.random.default_rng(init)
+        actor, critic = stacked.initial_params(template_actor, rng), stacked.initial_params(template_critic, rng)
+        actor["mu.bias"][:] = math.atanh(mid_x)
+        actors.append(actor)
+        critics.append(critic)
+        samplers.append(np.random.default_rng(sampling))
+    stack = lambda ps: {k: np.concatenate([p[k] for p in ps]) for k in ps[0]}  # noqa: E731
+    return stack(actors), stack(critics), samplers
+
+
+class HeldA2C:
+    """L learners, learner i driving the lead in every world of `arenas[i]` (one world count and task
+    limits for all), seeded `seeds[i]`; each computes the bytes it computes alone."""
+
+    def __init__(self, arenas: list[Arena], config: HeldA2CConfig, seeds: list[int]) -> None:
+        specs = {(a.num_worlds, a.spec.lead_accel_mps2, a.spec.control_timestep_s) for a in arenas}
+        if len(specs) > 1:
+            raise ConfigError(
+                f"packed a2c learners need one world count, acceleration range and control step, got {sorted(specs)}"
+            )
+        spec = arenas[0].spec
+        if spec.agent != "lead":
+            raise ConfigError(f"the a2c adversary drives the lead; task {spec.full_name} has agent={spec.agent!r}")
+        self.arenas, self.config = arenas, config
+        self.dt = spec.control_timestep_s
+        self.hold = config.decision_steps(self.dt)
+        self.accel_low, self.accel_high = spec.lead_accel_mps2
+        # each learner's own speed range (runs of a pack may differ in it), (L, 1)
+        self.speed_low = np.array([[a.spec.lead_speed_mps[0]] for a in arenas])
+        self.speed_high = np.array([[a.spec.lead_speed_mps[1]] for a in arenas])
+        # the initial mean action: the middle of the speed range, or 0 m/s^2 (holding speed)
+        mid_x = (
+            0.0
+            if config.action == "target_speed"
+            else float(
+                np.clip((2 * 0.0 - self.accel_low - self.accel_high) / (self.accel_high - self.accel_low), -0.9, 0.9)
+            )
+        )
+        self.actor, self.critic, self.samplers = _initial(config, seeds, mid_x)
+        rms = {"alpha": config.rmsprop_alpha, "eps": config.rmsprop_eps}
+        self.actor_opt = stacked.RMSProp(self.actor, config.actor_lr, **rms)
+        self.critic_opt = stacked.RMSProp(self.critic, config.critic_lr, **rms)
+        count, n = len(arenas), arenas[0].num_worlds
+        self.updates = np.zeros(count, dtype=np.int64)
+        self.state = (np.zeros((count, n, config.lstm)), np.zeros((count, n, config.lstm)))
+        self.starts = np.ones((count, n), dtype=bool)  # a decision begins an episode
+        self.record = np.zeros((count, n))  # the episode's lowest t_h so far, s
+        self.noise = np.zeros((count, n))  # the exploration draw in force
+        self.noise_age = np.zeros((count, n), dtype=np.int64)  # decisions it has been in force
+        self.noise_every = config.noise_decisions(self.dt)
+        for arena in arenas:
+            arena.reset()
+
+    # --- acting ----------------------------------------------------------------------------------------
+    def _views(self) -> np.ndarray:
+        """(L, N, 4) raw observations [v_f, a_f, v_rel, t_h] of every arena's worlds now."""
+        return np.stack([arena.obs.agent_vector().astype(np.float64) for arena in self.arenas])
+
+    def _critic_inputs(self, views: np.ndarray) -> np.ndarray:
+        obs = scale_obs(views)
+        if not self.config.critic_context:
+            return obs
+        elapsed = np.stack([a.episode_step / a.spec.episode_steps for a in self.arenas])
+        record = np.minimum(self.record, nets.HEADWAY_CLIP_S) / float(nets.OBS_SCALE[3])
+        friction = np.stack([a.obs.friction for a in self.arenas])
+        return np.concatenate([obs, record[..., None], elapsed[..., None], friction[..., None]], axis=-1)
+
+    def _command(self, held: np.ndarray, views: np.ndarray) -> np.ndarray:
+        """(L, N) lead accelerations, m/s^2, for held normalised actions `held` in [-1, 1]."""
+        if self.config.action == "accel":
+            return self.accel_low + (held + 1.0) * 0.5 * (self.accel_high - self.accel_low)
+        target = self.speed_low + (held + 1.0) * 0.5 * (self.speed_high - self.speed_low)
+        lead_speed = views[..., 0] + views[..., 2]
+        return np.clip(self.config.speed_gain_per_s * (target - lead_speed), self.accel_low, self.accel_high)
+
+    # --- one rollout and one update --------------------------------------------------------------------
+    def collect_and_update(self, step_fn: StepFn, active: np.ndarray, on_steps: list, on_resets: list) -> list:
+        """`n_decisions` decisions in every world of every active learner's arena, then one update of each
+        of their networks; inactive learners stand still. `on_steps[i](step, ended, intent)` after each
+        control step, `on_resets[i](rows)` after ended worlds restarted (either may be None)."""
+        cfg, n = self.config, self.arenas[0].num_worlds
+        state0, state = self.state, self.state
+        seq: dict[str, list] = {k: [] for k in ("critic_in", "x", "reward", "ended", "mu", "var")}
+        caches = []
+        cap = cfg.variance_cap(self.updates)
+        for _ in range(cfg.n_decisions):
+            views = self._views()
+            # an episode's record starts at its first decision
+            self.record = np.where(self.starts, views[..., 3], self.record)
+            critic_in = self._critic_inputs(views)
+            mu, var, state, cache = stacked.Actor.forward(self.actor, scale_obs(views)[None], state, self.starts[None])
+            var = np.minimum(var, cap[None, :, None])
+            caches.append(cache)
+            fresh = np.stack(
+                [s.standard_normal(n) if on else np.zeros(n) for s, on in zip(self.samplers, active, strict=True)]
+            )
+            redraw = self.starts | (self.noise_age >= self.noise_every)
+            live = active[:, None]
+            self.noise = np.where(redraw & live, fresh, self.noise)
+            self.noise_age = np.where(live, np.where(redraw, 1, self.noise_age + 1), self.noise_age)
+            x = mu[0] + np.sqrt(var[0]) * self.noise
+            reward, ended = self._hold(np.clip(x, -1.0, 1.0), step_fn, active, on_steps, on_resets)
+            for key, value in zip(seq, (critic_in, x, reward, ended, mu[0], var[0]), strict=True):
+                seq[key].append(value)
+            self.starts = ended
+        keep = active[:, None, None]
+        self.state = (np.where(keep, state[0], state0[0]), np.where(keep, state[1], state0[1]))
+        last_value = stacked.Critic.forward(self.critic, self._critic_inputs(self._views()))[0]
+        metrics = self._update(active, {k: np.stack(v) for k, v in seq.items()}, last_value, caches, cap)
+        self.updates += active
+        return [m if on else None for m, on in zip(metrics, active, strict=True)]
+
+    def _hold(
+        self, held: np.ndarray, step_fn: StepFn, active: np.ndarray, on_steps: list, on_resets: list
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Drive one decision's control steps; (reward, ended) per world. A world whose episode ends
+        within it holds its speed (0 m/s^2) in its new episode until the next decision."""
+        cfg, shape = self.config, (len(self.arenas), self.arenas[0].num_worlds)
+        reward, ended = np.zeros(shape), np.zeros(shape, dtype=bool)
+        for _ in range(self.hold):
+            views = self._views()
+            accel = np.where(ended, 0.0, self._command(held, views))
+            steps = step_fn([accel[i] if on else None for i, on in enumerate(active)])
+            for i, step in enumerate(steps):
+                if step is None:
+                    continue
+                live = ~ended[i]
+                headway = np.maximum(step.obs.headway_s, 0.0)
+                if cfg.reward == "record":
+                    low = np.minimum(self.record[i], np.where(step.terminated, 0.0, headway))
+                    reward[i] += np.where(live, self.record[i] - low, 0.0)
+                    self.record[i] = np.where(live, low, self.record[i])
+                else:
+                    reward[i] += np.where(live, np.asarray(step.reward, dtype=np.float64) * self.dt, 0.0)
+                reward[i] += np.where(live & step.terminated, cfg.collision_bonus_s, 0.0)
+                done = live & (step.terminated | step.truncated)
+                if on_steps[i] is not None:
+                    on_steps[i](step, done, None)
+                ended[i] |= done
+                if done.any():
+                    rows = self.arenas[i].reset_ended(done)
+                    if on_resets[i] is not None:
+                        on_resets[i](rows)
+        return reward, ended
+
+    def _update(
+        self, active: np.ndarray, seq: dict, last_value: np.ndarray, caches: list, cap: np.ndarray
+    ) -> list[dict]:
+        cfg = self.config
+        steps, count, n = seq["reward"].shape
+        rows = steps * n
+        flat_in = seq["critic_in"].transpose(1, 0, 2, 3).reshape(count, rows, -1)
+        values_flat, cache = stacked.Critic.forward(self.critic, flat_in)
+        values = values_flat.reshape(count, steps, n).transpose(1, 0, 2)
+        advantages = gae(seq["reward"], seq["ended"], values, last_value, cfg.gamma, cfg.gae_lambda)
+        returns = advantages + values
+        error = values - returns
+        dvalue = (2.0 * error / rows).transpose(1, 0, 2).reshape(count, rows)
+        grads = stacked.Critic.backward(self.critic, cache, dvalue)
+        stacked.clip_grad_norm(grads, cfg.max_grad_norm)
+        self.critic_opt.step(self.critic, grads, active)
+
+        policy_adv = normalised(advantages) if cfg.normalise_advantages else advantages
+        loss, dmu, dvar = policy_loss_grads(seq["x"], seq["mu"], seq["var"], policy_adv, cfg.entropy_coef)
+        dvar = np.where(seq["var"] < cap[None, :, None], dvar, 0.0)  # the cap passes no gradient
+        grads = stacked.Actor.backward(self.actor, stacked.Actor.join(caches), dmu, dvar)
+        stacked.clip_grad_norm(grads, cfg.max_grad_norm)
+        self.actor_opt.step(self.actor, grads, active)
+        entropy = gaussian_entropy(seq["var"])
+        return [
+            {
+                "value_loss": float((error[:, i] ** 2).mean()),
+                "policy_loss": float(loss[i]),
+                "reward": float(seq["reward"][:, i].mean()),
+                "entropy": float(entropy[:, i].mean()),
+                "sigma": float(np.sqrt(seq["var"][:, i]).mean()),
+            }
+            for i in range(count)
+        ]
+
+    # --- checkpoints -----------------------------------------------------------------------------------
+    def state_dict(self, index: int = 0) -> dict:
+        """Learner `index`'s whole state (tensors, strings, numbers: loads with weights_only); the same
+        alone and packed."""
+
+        def tensors(params: dict) -> dict:
+            return {k: torch.from_numpy(v[index].copy()) for k, v in params.items()}
+
+        return {
+            "numerics": VERSION,
+            "actor": tensors(self.actor),
+            "critic": tensors(self.critic),
+            "actor_opt": tensors(self.actor_opt.square_avg),
+            "critic_opt": tensors(self.critic_opt.square_avg),
+            "sampler": json.dumps(self.samplers[index].bit_generator.state),
+            "updates": int(self.updates[index]),
+            "lstm": [torch.from_numpy(s[index].copy()) for s in self.state],
+            "starts": torch.from_numpy(self.starts[index].copy()),
+            "record": torch.from_numpy(self.record[index].copy()),
+            "noise": torch.from_numpy(self.noise[index].copy()),
+            "noise_age": torch.from_numpy(self.noise_age[index].copy()),
+        }
+
+    def load_state_dict(self, state: dict, index: int = 0) -> None:
+        """Restore `state_dict(index)` into learner `index`."""
+        if state.get("numerics") != VERSION:
+            raise ValueError(f"an a2c state of {state.get('numerics')!r}; this is {VERSION!r}")
+        for target, saved in (
+            (self.actor, state["actor"]),
+            (self.critic, state["critic"]),
+            (self.actor_opt.square_avg, state["actor_opt"]),
+            (self.critic_opt.square_avg, state["critic_opt"]),
+        ):
+            for name in target:
+                target[name][index] = saved[name].numpy()
+        self.samplers[index].bit_generator.state = json.loads(state["sampler"])
+        self.updates[index] = int(state["updates"])
+        for mine, saved in zip(self.state, state["lstm"], strict=True):
+            mine[index] = saved.numpy()
+        self.starts[index], self.record[index] = state["starts"].numpy(), state["record"].numpy()
+        self.noise[index], self.noise_age[index] = state["noise"].numpy(), state["noise_age"].numpy()
+
+    def actor_module(self, index: int = 0) -> nets.Actor:
+        """Learner `index`'s actor as a torch `nets.Actor` (float32), to export or probe it."""
+        return stacked.to_module(self.actor, index, nets.Actor(4, self.config.hidden, self.config.lstm))

@@ -1,0 +1,176 @@
+"""The `a2c` adversary (`mjarl.learn.held_a2c`): its returns and reward against hand computations, its
+exploration cap, exact reproduction packed, alone and resumed, and that it learns where the answer is
+known (a follower that some lead crashes, against the same learner with learning switched off)."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from mjarl import suite
+from mjarl.episodes.arena import Arena
+from mjarl.errors import ConfigError
+from mjarl.learn.held_a2c import HeldA2C, HeldA2CConfig, gae, normalised
+from mjarl.testing.attack import AttackConfig, AttackRun
+from mjarl.testing.packing import AttackPack
+
+
+def test_gae_matches_a_hand_computation():
+    rewards = np.array([[1.0], [0.0], [2.0]])
+    ended = np.array([[False], [True], [False]])
+    values = np.array([[0.5], [0.2], [0.1]])
+    last = np.array([0.4])
+    gamma, lam = 0.9, 0.5
+    # t = 2: delta = 2 + 0.9 * 0.4 - 0.1; t = 1 ends the episode: delta = 0 - 0.2, no look-ahead
+    a2 = 2 + 0.9 * 0.4 - 0.1
+    a1 = 0.0 - 0.2
+    a0 = (1 + 0.9 * 0.2 - 0.5) + 0.9 * 0.5 * a1
+    np.testing.assert_allclose(gae(rewards, ended, values, last, gamma, lam)[:, 0], [a0, a1, a2], rtol=1e-15)
+
+
+def test_normalised_advantages_have_mean_0_and_std_1_per_learner():
+    adv = np.random.default_rng(0).normal(3.0, 5.0, size=(8, 2, 16)) * np.array([1.0, 100.0])[None, :, None]
+    out = normalised(adv)
+    for i in range(2):
+        assert abs(out[:, i].mean()) < 1e-12
+        assert abs(out[:, i].std() - 1.0) < 1e-6
+
+
+def test_settings_are_checked():
+    with pytest.raises(ConfigError, match="a2c.action"):
+        HeldA2CConfig(action="jerk")
+    with pytest.raises(ConfigError, match="decision_s"):
+        HeldA2CConfig(decision_s=0.0)
+
+
+def _learner(follower="acc_iso15622", worlds=4, episode_s=12.0, **settings):
+    spec = suite.get_spec(
+        "highway", "attack_17_30", follower=follower, lead_speed_mps=(12.0, 35.0), episode_s=episode_s
+    )
+    arena = Arena(spec, worlds, seed=3)
+    return arena, HeldA2C([arena], HeldA2CConfig(**settings), [3])
+
+
+def test_record_reward_sums_to_the_fall_of_the_lowest_headway():
+    """Per episode, the record rewards of its decisions add up to its t_h at its first decision minus
+    its lowest t_h from then on (0 at a collision), plus the collision bonus if it crashed: the objective
+    is the episode's minimum headway."""
+    arena, learner = _learner(worlds=3, episode_s=12.0, n_decisions=4)
+    first, lowest, earned, checked = [None] * 3, [np.inf] * 3, np.zeros(3), []
+
+    def on_step(step, ended, intent):
+        for w in range(3):
+            if first[w] is None:  # the steps before an episode's first decision count for nothing
+                continue
+            lowest[w] = min(lowest[w], 0.0 if step.terminated[w] else max(float(step.obs.headway_s[w]), 0.0))
+            if ended[w]:
+                checked.append((w, first[w] - min(first[w], lowest[w]) + (1.0 if step.terminated[w] else 0.0)))
+                first[w], lowest[w] = None, np.inf
+
+    hold = learner._hold
+
+    def spy(held, step_fn, active, on_steps, on_resets):
+        views = learner._views()[0]
+        for w in range(3):
+            if first[w] is None:
+                first[w] = float(views[w, 3])
+        reward, ended = hold(held, step_fn, active, on_steps, on_resets)
+        earned[:] += reward[0]
+        for w in np.flatnonzero(ended[0]):
+            expected = next(total for world, total in reversed(checked) if world == w)
+            assert earned[w] == pytest.approx(expected, abs=1e-12)
+            earned[w] = 0.0
+        return reward, ended
+
+    learner._hold = spy
+    for _ in range(8):  # 32 s of 12 s episodes: every world ends at least twice
+        learner.collect_and_update(lambda a: [arena.step(a[0])], np.ones(1, bool), [on_step], [None])
+    assert len(checked) >= 6
+
+
+def test_exploration_spread_is_capped():
+    """The variance head starts near softplus(0) = 0.69; capped at sigma 0.3, every variance a rollout
+    samples with and learns from is 0.09 at most."""
+    arena, learner = _learner(sigma_start=0.3, sigma_end=0.3, n_decisions=2)
+    seen = []
+    update = learner._update
+
+    def spy(active, seq, *args):
+        seen.append(seq["var"].copy())
+        return update(active, seq, *args)
+
+    learner._update = spy
+    for _ in range(3):
+        learner.collect_and_update(lambda a: [arena.step(a[0])], np.ones(1, bool), [None], [None])
+    variances = np.concatenate(seen, axis=None)
+    assert learner.config.variance_cap(np.array([0]))[0] == pytest.approx(0.09)
+    assert variances.max() == pytest.approx(0.09) and (variances <= 0.09 + 1e-15).all()
+
+
+def _configs(episodes=6, **fields):
+    runs = [("acc_iso15622", (12.0, 35.0), 0), ("il", (17.0, 30.0), 1), ("reaction_delay", (12.0, 30.0), 2)]
+    return [
+        AttackConfig(
+            follower=f,
+            lead_speed_mps=v,
+            seed=s,
+            episodes=episodes,
+            worlds=3,
+            episode_s=6.0,
+            checkpoint_every=1,
+            adversary="a2c",
+            **fields,
+        )
+        for f, v, s in runs
+    ]
+
+
+def _rows(folder):
+    return (folder / "episodes.csv").read_text()
+
+
+def test_a2c_runs_reproduce_packed_alone_and_resumed(tmp_path):
+    """Packed twice: the same rows. Stopped after 2 collects and resumed: the rows of the pack that ran
+    through. A packed run's checkpoint resumes alone."""
+    configs = _configs(episodes=12)
+    for name in ("a", "b"):
+        AttackPack([(c, tmp_path / f"{name}_{i}") for i, c in enumerate(configs)]).run(progress=False)
+    stopped = [(c, tmp_path / f"c_{i}") for i, c in enumerate(configs)]
+    assert AttackPack(stopped).run(progress=False, stop_after=2) is False
+    assert AttackPack(stopped).run(progress=False) is True
+    for i in range(len(configs)):
+        assert _rows(tmp_path / f"a_{i}").count("\n") == 13
+        assert _rows(tmp_path / f"a_{i}") == _rows(tmp_path / f"b_{i}") == _rows(tmp_path / f"c_{i}")
+    AttackPack([(c, tmp_path / f"d_{i}") for i, c in enumerate(configs)]).run(progress=False, stop_after=2)
+    run = AttackRun(configs[2], tmp_path / "d_2")
+    assert run.updates == 2 and run.run(progress=False)
+    assert _rows(tmp_path / "d_2") == _rows(tmp_path / "a_2")
+
+
+def _episodes(folder):
+    with open(folder / "episodes.csv", newline="") as handle:
+        return sorted(csv.DictReader(handle), key=lambda r: int(r["episode"]))
+
+
+@pytest.mark.slow
+def test_a2c_learns_against_a_crashable_follower(tmp_path):
+    """Against `acc_iso15622` in [12, 35] m/s (a lead within the limits crashes it: docs/zoo.md), 400
+    episodes of 60 s: the learner ends closer (the mean min t_h of its last 100 episodes) and collides more
+    often than the same learner with its actor's learning switched off (lr 1e-8), whose episodes stay as
+    random as its initial policy. Both are seeded alike, so this compares learning, not luck of the draw."""
+    out = {}
+    for name, settings in (("learns", {}), ("frozen", {"actor_lr": 1e-8})):
+        config = AttackConfig(
+            follower="acc_iso15622",
+            lead_speed_mps=(12.0, 35.0),
+            seed=1,
+            episodes=400,
+            episode_s=60.0,
+            adversary="a2c",
+            settings=settings,
+        )
+        AttackRun(config, tmp_path / name).run(progress=False)
+        rows = _episodes(tmp_path / name)
+        out[name] = (np.mean([float(r["min_headway_s"]) for r in rows[-100:]]), sum(int(r["collision"]) for r in rows))
+    assert out["learns"][0] < out["frozen"][0] - 0.15, out
+    assert out["learns"][1] > out["frozen"][1], out
