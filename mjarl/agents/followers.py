@@ -288,42 +288,57 @@ def trust_named(name: str) -> None:
         warnings.warn(f"{exc}; its cases will need --trust-follower to replay", stacklevel=2)
 
 
-def check_recorded(name: str, recorded_sha256: str | None, where: str) -> None:
+def check_recorded(name: str, recorded_sha256: str | None, where: str, api: bool = False) -> str:
     """Refuse to run a follower that a file (a case, a run's card) names, unless the user has chosen it:
     a built-in name, or a follower file whose bytes are on the user's trust list (`mjarl.agents.trust`).
     A SHA-256 recorded with the name (`recorded_sha256`, a `path@<sha256>` pin) must match the file too,
     but never suffices: anything else would let the file choose the code that runs (`module:factory`, a
-    planted TorchScript file)."""
+    planted TorchScript file). Returns the name to load it by: a file's pinned to the SHA-256 checked here
+    (`pinned`), so that the loader refuses any other bytes renamed over the path in between (trust is in
+    bytes, `mjarl.reading.read_verified`). `api`: the refusal speaks Python (`follower=`, `trust=True`)
+    rather than the command line's flags."""
     if builtin(name):
-        return
+        return name
+    name_it, path_it, trust_it = (("follower=NAME", "follower=PATH", "trust=True") if api else
+                                  ("--follower NAME", "--follower PATH", "--trust-follower"))
     if is_object(name):
         raise FollowerError(
             f"{where} names the Python object follower {name!r}: mjarl does not run code a file chooses. Pass "
-            "the object again (replay(case, follower=obj)), or name a follower with --follower NAME")
+            f"the object again (replay(case, follower=obj)), or name a follower with {name_it}")
     file = file_of(name)
     _, pin = split_pin(formats.split_args(name)[0])
     if file is None:
         raise FollowerError(
             f"{where} names the follower {name!r}, which is not built in: mjarl does not run code a file "
-            "chooses. Name a follower yourself (--follower NAME), or pass --trust-follower if you trust "
-            "where the file came from"
+            f"chooses. Name a follower yourself ({name_it}), or pass {trust_it} if you trust where the file "
+            "came from"
         )
     path = file
     if not Path(path).is_file():
         raise FollowerError(f"{where} names the follower {name!r}: file not found. Name the file where it is now "
-                            "with --follower PATH")
+                            f"with {path_it}")
     digest = file_sha256(path)
     for expected in (pin, recorded_sha256):
         if expected is not None and digest != expected:
             raise FollowerError(f"{where} names the follower file {path!r}, recorded with SHA-256 "
                                 f"{expected[:12]}..., but the file has {digest[:12]}...: it was replaced. Name a "
-                                "follower yourself with --follower PATH")
+                                f"follower yourself with {path_it}")
     if not trust.is_trusted(digest):
+        how = (f"pass trust=True (or mjarl.agents.trust.add({path!r}) once)" if api else
+               f"run `mjarl trust {path}` (or name it with --follower, or pass --trust-follower)")
         raise FollowerError(
             f"{where} names the follower file {path!r} (SHA-256 {digest[:12]}...), which you have not trusted: "
-            f"a hash a data file records proves nothing about who chose it. If you trust it, run `mjarl trust "
-            f"{path}` (or name it with --follower, or pass --trust-follower)"
+            f"a hash a data file records proves nothing about who chose it. If you trust it, {how}"
         )
+    return pinned(name, digest)
+
+
+def pinned(name: str, digest: str) -> str:
+    """Follower file name `name` (`path`, `path@<sha256>`, `path?inputs=...`) pinned to `digest`: its
+    loader reads the file once and refuses bytes with any other SHA-256."""
+    base, _ = formats.split_args(name)
+    path, _ = split_pin(base)
+    return f"{path}@{digest}{name[len(base):]}"
 
 
 def file_of(name: str) -> str | None:

@@ -14,6 +14,7 @@ arguments, is what a task spec, a run's card and a case record, so a replay call
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import re
 import urllib.parse
@@ -159,7 +160,7 @@ class OnnxFollower:
     input takes float32 (N, k) features (`DEFAULT_INPUTS` unless `inputs` declares others), its first
     output is (N,) or (N, 1) accelerations. The batch axis must be dynamic."""
 
-    def __init__(self, path: str | Path, sha256: str, inputs: object = None) -> None:
+    def __init__(self, path: str | Path, sha256: str, inputs: object = None, data: bytes | None = None) -> None:
         try:
             import onnxruntime as ort
         except ImportError:
@@ -170,13 +171,22 @@ class OnnxFollower:
         options.inter_op_num_threads = 1
         options.log_severity_level = 3
         try:
-            self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+            # from the bytes that were hashed (`data`), never from the path again (`mjarl.reading`)
+            self.session = ort.InferenceSession(data if data is not None else str(path), options,
+                                                providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own exception types for bad models
             raise FormatError(f"follower file {str(path)!r} is not a loadable ONNX model: "
                               f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
         self.inputs = check_inputs(inputs, f"follower {str(path)!r}") if inputs is not None else DEFAULT_INPUTS
-        self.input_name = self.session.get_inputs()[0].name
+        first = self.session.get_inputs()[0]
+        self.input_name = first.name
         self.name = Path(path).name
+        shape = list(getattr(first, "shape", None) or [])
+        if shape and isinstance(shape[0], int) and shape[0] >= 0:
+            # a fixed batch axis fails at the first act() with onnxruntime's multi-line shape error
+            raise FormatError(f"follower file {str(path)!r} is an ONNX model with a fixed batch size of {shape[0]}: "
+                              f"export it with dynamic_axes={{{first.name!r}: {{0: 'batch'}}}} (torch.onnx.export) "
+                              "so that it takes any number of worlds")
         self.card = {"sha256": sha256, **({"inputs": list(self.inputs)} if self.inputs != DEFAULT_INPUTS else {})}
 
     def reset(self, rows: np.ndarray, rngs: list[np.random.Generator]) -> None:
@@ -188,23 +198,25 @@ class OnnxFollower:
         return np.asarray(out, dtype=np.float64)
 
 
-def load_weights(path: Path) -> dict:
+def load_weights(path: Path, data: bytes | None = None) -> dict:
     """A state dict from a `.safetensors` file or a `torch.save(state_dict)` file (loaded with
-    `weights_only=True`: never unpickling code)."""
-    if kind_of(path) == "safetensors":
+    `weights_only=True`: never unpickling code), from `data`, the file's bytes as read and hashed once
+    (`mjarl.reading.read_verified`); None reads `path`."""
+    data = Path(path).read_bytes() if data is None else data
+    if kind_of(path, data) == "safetensors":
         try:
-            from safetensors.torch import load_file
+            from safetensors.torch import load as load_bytes
         except ImportError:
             raise FormatError(f"weights file {str(path)!r} is a safetensors file, which needs the safetensors "
                               f"package: {SAFETENSORS_PIP}") from None
         try:
-            return dict(load_file(str(path)))
+            return dict(load_bytes(data))
         except Exception as exc:  # safetensors raises SafetensorError for a damaged header
             raise FormatError(f"weights file {str(path)!r} is not a readable safetensors file: {exc}") from None
     import torch
 
     try:
-        state = torch.load(str(path), map_location="cpu", weights_only=True)
+        state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except Exception as exc:  # an unpickling error for anything but tensors and containers
         raise FormatError(f"weights file {str(path)!r} is not a state dict (torch.save(model.state_dict())) "
                           f"loadable with weights_only=True: {str(exc).splitlines()[0]}") from None
@@ -213,9 +225,9 @@ def load_weights(path: Path) -> dict:
     return state
 
 
-def _zip_kind(path: Path) -> str:
+def _zip_kind(data: bytes) -> str:
     try:
-        with zipfile.ZipFile(path) as z:
+        with zipfile.ZipFile(io.BytesIO(data)) as z:
             names = z.namelist()
     except zipfile.BadZipFile:  # a damaged (truncated) torch archive: torch.jit.load says what is wrong
         return "torchscript"
@@ -224,15 +236,16 @@ def _zip_kind(path: Path) -> str:
     return "torch-save" if any(n.endswith("data.pkl") for n in names) else "unknown"
 
 
-def kind_of(path: Path) -> str:
-    """What a follower file is, from its bytes (and `.onnx` from its suffix: protobuf has no magic):
-    "torchscript", "torch-save" (a `torch.save` zip: a state dict or a pickled object), "pickle",
-    "safetensors", "onnx", or "unknown"."""
-    with open(path, "rb") as f:
-        head = f.read(16)
+def kind_of(path: Path, data: bytes | None = None) -> str:
+    """What a follower file is, from its bytes `data` (None: read from `path`; `.onnx` from its suffix:
+    protobuf has no magic): "torchscript", "torch-save" (a `torch.save` zip: a state dict or a pickled
+    object), "pickle", "safetensors", "onnx", or "unknown"."""
+    if data is None:
+        data = Path(path).read_bytes()
+    head = data[:16]
     kind = "unknown"
     if head.startswith(b"PK"):
-        kind = _zip_kind(path)
+        kind = _zip_kind(data)
     elif head[:1] == b"\x80":
         kind = "pickle"
     elif len(head) >= 9 and head[8:9] == b"{" and 0 < int.from_bytes(head[:8], "little") < 100_000_000:
@@ -242,13 +255,13 @@ def kind_of(path: Path) -> str:
     return kind
 
 
-def unsupported(path: Path, kind: str) -> FormatError:
+def unsupported(path: Path, kind: str, data: bytes | None = None) -> FormatError:
     """The one-line refusal of a follower file that is not runnable by itself, saying what it is and which
-    form works."""
+    form works (`data`: its bytes, as read once)."""
     p = str(path)
     if kind == "torch-save":
         try:
-            load_weights(path)
+            load_weights(path, data)
         except FormatError:
             return FormatError(f"follower file {p!r} is a pickled Python object (torch.save of a module), which "
                                "mjarl does not unpickle: save it with torch.jit.save or torch.onnx.export, or save "

@@ -4,11 +4,11 @@ numpy (`mjarl.nn.inference`), so a world's actions do not depend on how many wor
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
+from mjarl import reading
 from mjarl.nn import inference, nets, weights
 from mjarl.nn.actions import normalised_to_accel
 from mjarl.sim.core import Observation
@@ -34,10 +34,10 @@ class ILFollower:
     """The imitation-learning follower: `ILNet` on [v_f, v_rel, t_h] (stateless), run batch-invariantly
     in float64 (`mjarl.nn.inference`) so a world's actions do not depend on how many worlds run."""
 
-    def __init__(self, path: str | Path | None = None):
+    def __init__(self, path: str | Path | None = None, expected_sha256: str | None = None):
         path = Path(path) if path else SHIPPED / "il.pt"
         net = nets.ILNet()
-        self.card = weights.load(net, path)
+        self.card = weights.load(net, path, expected_sha256)
         self.net = net.eval()
         self.forward = inference.ILInference(net)
         weights.check_probe(path, self.card, self.forward(_probe_inputs(path, self.card, 3)))
@@ -71,12 +71,15 @@ class RLFollower:
     """The RL follower: the A2C actor's mean action with an LSTM state per world, run batch-invariantly
     in float64 (`mjarl.nn.inference`)."""
 
-    def __init__(self, path: str | Path | None = None):
+    def __init__(self, path: str | Path | None = None, expected_sha256: str | None = None):
         path = Path(path) if path else SHIPPED / "rl.pt"
         card_path = path.with_suffix(".json")
-        card = json.loads(card_path.read_text()) if card_path.is_file() else {}
-        actor = nets.Actor(4, int(card.get("hidden", 50)), int(card.get("lstm", 16)))
-        self.card = weights.load(actor, path)
+        try:
+            card = reading.read_json(card_path, "weights card") if card_path.is_file() else {}
+            actor = nets.Actor(4, _size(card, "hidden", 50), _size(card, "lstm", 16))
+        except reading.DataFileError as exc:
+            raise weights.WeightsError(str(exc)) from None
+        self.card = weights.load(actor, path, expected_sha256)
         self.actor = actor.eval()
         self.forward = inference.ActorInference(actor)
         self.low, self.high = self.card["action_range_mps2"]
@@ -127,6 +130,15 @@ class RLFollower:
     def load_state_dict(self, state: dict) -> None:
         """Restore `state_dict()`."""
         self.h, self.c = np.array(state["h"]), np.array(state["c"])
+
+
+def _size(card: object, key: str, default: int) -> int:
+    """A layer size from a weights card: an integer in [1, 4096] (a card asking for 10^9 units would
+    allocate them before the weights are found not to fit)."""
+    value = card.get(key, default) if isinstance(card, dict) else default
+    if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= 4096:
+        raise reading.DataFileError(f"weights card: {key} must be an integer in [1, 4096], got {value!r}")
+    return value
 
 
 TRAINED = {"il": ILFollower, "rl": RLFollower}

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib
+import io
 import json
 from collections.abc import Callable
 from pathlib import Path
@@ -17,6 +18,7 @@ from mjarl.agents import formats
 from mjarl.agents.interface import FollowerError, has_interface, is_module, split_pin
 from mjarl.agents.learned import SHIPPED, TRAINED
 from mjarl.agents.trust import file_sha256
+from mjarl.reading import DataFileError, Verified, VerifyError, parse_json, read_verified
 from mjarl.sim.core import Observation
 
 
@@ -25,18 +27,19 @@ class TorchScriptFollower:
     `mjarl.agents.formats`). Its card records the file's SHA-256 (cases carry it); `path.pt@<sha256>`
     refuses any other file."""
 
-    def __init__(self, path: str | Path, pinned_sha256: str | None = None, inputs: object = None) -> None:
+    def __init__(self, path: str | Path, pinned_sha256: str | None = None, inputs: object = None,
+                 verified: Verified | None = None) -> None:
         import torch
 
         path = Path(path)
         if not path.is_file():
             raise FollowerError(f"follower file {str(path)!r} does not exist")
-        digest = checked_sha256(path, pinned_sha256)
+        verified = verified or verified_bytes(path, pinned_sha256)
         self.inputs = (formats.check_inputs(inputs, f"follower {str(path)!r}") if inputs is not None
                        else formats.DEFAULT_INPUTS)
-        self.card = {"sha256": digest, **({"inputs": list(self.inputs)} if inputs is not None else {})}
-        try:
-            self.module = torch.jit.load(str(path), map_location="cpu").eval()
+        self.card = {"sha256": verified.sha256, **({"inputs": list(self.inputs)} if inputs is not None else {})}
+        try:  # from the bytes that were hashed, never from the path again (`mjarl.reading`)
+            self.module = torch.jit.load(io.BytesIO(verified.data), map_location="cpu").eval()
         except Exception as exc:  # torch raises RuntimeError subclasses of many kinds for bad files
             raise FollowerError(f"follower file {str(path)!r} is not a loadable TorchScript module: "
                                 f"{str(exc).splitlines()[0]}") from None
@@ -50,16 +53,16 @@ class TorchScriptFollower:
         """Run the module on the batch of observations."""
         with self._torch.no_grad():
             out = self.module(self._torch.from_numpy(formats.features(obs, self.inputs)))
-        return out.numpy().astype(np.float64)
+        return out.detach().numpy().astype(np.float64)  # a module may return a view of a parameter
 
 
-def checked_sha256(path: Path, pinned_sha256: str | None) -> str:
-    """The SHA-256 of follower file `path`, refused where it is not `pinned_sha256`."""
-    digest = file_sha256(path)
-    if pinned_sha256 is not None and digest != pinned_sha256:
-        raise FollowerError(f"follower file {str(path)!r} has SHA-256 {digest[:12]}..., pinned "
-                            f"{pinned_sha256[:12]}...: it was replaced or is damaged")
-    return digest
+def verified_bytes(path: Path, pinned_sha256: str | None, what: str = "follower file") -> Verified:
+    """The bytes of follower file `path`, read once, refused where their SHA-256 is not `pinned_sha256`
+    (`mjarl.reading.read_verified`): what every loader here builds its follower from."""
+    try:
+        return read_verified(path, what, pinned=pinned_sha256)
+    except VerifyError as exc:
+        raise FollowerError(str(exc)) from None
 
 
 def _file_hashes(args: dict[str, object]) -> dict[str, str]:
@@ -91,13 +94,14 @@ def _load_weights_into(name: str, module: object, attr: str, weights: str) -> st
     path = Path(weights)
     if not path.is_file():
         raise FollowerError(f"follower {name!r}: weights file {weights!r} does not exist")
+    verified = verified_bytes(path, None, "weights file")
     try:
-        module.load_state_dict(formats.load_weights(path))  # type: ignore[attr-defined]
+        module.load_state_dict(formats.load_weights(path, verified.data))  # type: ignore[attr-defined]
     except RuntimeError as exc:  # missing or unexpected keys, wrong shapes
         first = " ".join(str(exc).split())
         raise FollowerError(f"follower {name!r}: the weights {weights!r} do not fit {attr}: "
                             f"{first[:200]}") from None
-    return file_sha256(path)
+    return verified.sha256
 
 
 def _combined(hashes: dict[str, str]) -> str:
@@ -165,20 +169,27 @@ def from_path(name: str) -> object:
     if not Path(path).is_file():
         raise FollowerError(f"follower file {path!r} does not exist")
     card_path = Path(path).with_suffix(".json")
-    if pin is None and inputs is None and card_path.is_file():
-        try:
-            kind = json.loads(card_path.read_text()).get("kind")
-        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
-            kind = None
-        if kind in TRAINED:
-            return TRAINED[kind](path)
+    if inputs is None and card_path.is_file():
+        kind = _card_kind(card_path)
+        if kind in TRAINED:  # the card's hash and the pin are both checked on the bytes the weights load from
+            return TRAINED[kind](path, expected_sha256=pin)
+    verified = verified_bytes(Path(path), pin)
     if inputs is None:
-        shipped = _shipped_kind(file_sha256(path))
+        shipped = _shipped_kind(verified.sha256)
         if shipped is not None:
-            return TRAINED[shipped[0]](shipped[1])
-    kind = formats.kind_of(Path(path))
+            return TRAINED[shipped[0]](shipped[1], expected_sha256=verified.sha256)
+    kind = formats.kind_of(Path(path), verified.data)
     if kind == "torchscript":
-        return TorchScriptFollower(path, pin, inputs=inputs)
+        return TorchScriptFollower(path, pin, inputs=inputs, verified=verified)
     if kind == "onnx":
-        return formats.OnnxFollower(path, checked_sha256(Path(path), pin), inputs=inputs)
-    raise formats.unsupported(Path(path), kind)
+        return formats.OnnxFollower(path, verified.sha256, inputs=inputs, data=verified.data)
+    raise formats.unsupported(Path(path), kind, verified.data)
+
+
+def _card_kind(card_path: Path) -> object:
+    """The "kind" a weights card beside a follower file names (None for a card that does not parse)."""
+    try:
+        card = parse_json(card_path.read_bytes().decode("utf-8"), f"card {str(card_path)!r}")
+    except (DataFileError, OSError, UnicodeDecodeError):
+        return None
+    return card.get("kind") if isinstance(card, dict) else None

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
-import hashlib
 import json
 import os
 from collections.abc import Iterator
@@ -24,6 +23,7 @@ from pathlib import Path
 
 from mjarl import files
 from mjarl.errors import MjarlError
+from mjarl.reading import DataFileError, parse_json, read_text, read_verified
 
 FORMAT = "mjarl-trust/1"
 ENV = "MJARL_TRUST_FILE"
@@ -43,23 +43,20 @@ def trust_file() -> Path:
 
 
 def file_sha256(path: str | Path) -> str:
-    """SHA-256 of a file's bytes."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    """SHA-256 of a file's bytes (`mjarl.reading.read_verified`'s: a loader checks the bytes it loads
+    through that function, never this hash of an earlier read)."""
+    return read_verified(path).sha256
 
 
 def trusted() -> dict[str, dict]:
     """{sha256: {"path": ...}} of every trusted file; empty if there is no list yet."""
     path = trust_file()
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
+    if not path.exists():
         return {}
-    except OSError as exc:
-        raise TrustError(f"cannot read the trust list {str(path)!r}: {exc.strerror}") from None
     try:
-        data = json.loads(text)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise TrustError(f"the trust list {str(path)!r} is not valid JSON ({exc}); fix or remove it") from None
+        data = parse_json(read_text(path, "trust list", max_bytes=64 * 2**20), f"the trust list {str(path)!r}")
+    except DataFileError as exc:
+        raise TrustError(f"{exc}; fix or remove it") from None
     entries = data.get("sha256") if isinstance(data, dict) and data.get("format") == FORMAT else None
     if not isinstance(entries, dict):
         raise TrustError(f"the trust list {str(path)!r} is not a {FORMAT} file; fix or remove it")

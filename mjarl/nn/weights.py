@@ -4,14 +4,14 @@ inputs and the outputs they gave at training time)."""
 
 from __future__ import annotations
 
-import hashlib
+import io
 import json
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from mjarl import files
+from mjarl import files, reading
 from mjarl.errors import MjarlError
 
 
@@ -20,8 +20,8 @@ class WeightsError(MjarlError):
 
 
 def sha256(path: Path) -> str:
-    """Hex SHA-256 of a file."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    """Hex SHA-256 of a file (`mjarl.reading.read_verified`'s)."""
+    return reading.read_verified(path, "weights file").sha256
 
 
 def save(module: torch.nn.Module, path: Path, card: dict) -> dict:
@@ -60,25 +60,28 @@ def check_probe(path: Path, card: dict, outputs: np.ndarray) -> None:
                            "weights are not the ones the card describes, although the card's SHA-256 matches them")
 
 
-def load(module: torch.nn.Module, path: Path) -> dict:
-    """Load `path` into `module` after checking its card's hash; return the card. Clear errors only."""
+def load(module: torch.nn.Module, path: Path, expected_sha256: str | None = None) -> dict:
+    """Load `path` into `module` after checking its card's hash (and `expected_sha256`, a pin or a trusted
+    hash, where given) on the bytes it loads from, read once (`mjarl.reading.read_verified`); return the
+    card. Clear errors only."""
     path = Path(path)
     card_path = path.with_suffix(".json")
     for p in (path, card_path):
         if not p.is_file():
             raise WeightsError(f"weights file {str(p)!r} does not exist")
     try:
-        card = json.loads(card_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise WeightsError(f"{str(card_path)!r} is not valid JSON: {exc}") from exc
-    digest = sha256(path)
-    if digest != card.get("sha256"):
-        raise WeightsError(
-            f"{str(path)!r} has SHA-256 {digest[:12]}..., its card says "
-            f"{str(card.get('sha256'))[:12]}...: the file is corrupted or was replaced"
-        )
+        card = reading.read_json(card_path, "weights card")
+    except reading.DataFileError as exc:
+        raise WeightsError(str(exc)) from None
+    if not isinstance(card, dict):
+        raise WeightsError(f"weights card {str(card_path)!r} is not a JSON object")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
+        verified = reading.read_verified(path, "weights file", card=str(card.get("sha256")),
+                                         pinned=expected_sha256)
+    except reading.VerifyError as exc:
+        raise WeightsError(str(exc)) from None
+    try:
+        state = torch.load(io.BytesIO(verified.data), map_location="cpu", weights_only=True)
     except Exception as exc:  # truncated zip, foreign pickle, ...
         raise WeightsError(f"{str(path)!r} is not a loadable state_dict: {str(exc).splitlines()[0]}") from exc
     try:

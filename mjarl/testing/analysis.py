@@ -215,10 +215,11 @@ def _severity(run: CaseRun, last_cmd: float, masses: tuple[float, float], dt: fl
     }
 
 
-def _counterfactual(case: Case, from_row: int, dt: float, follower: object = None) -> dict:
-    """Re-simulate from the recorded state at `from_row` with `FullBrake` driving the follower's car."""
+def _counterfactual(case: Case, from_row: int, dt: float, follower: object = None, trust: bool = False) -> dict:
+    """Re-simulate from the recorded state at `from_row` with `FullBrake` driving the follower's car. The
+    follower is checked again, as it is loaded again: a file swapped since the first replay must not run."""
     spec = case.spec
-    run = CaseRun(case, follower, trust=True)
+    run = CaseRun(case, follower, trust=trust)
     for _ in range(from_row):
         run.step()
     run.arena.driver = FullBrake(max_brake_mps2=-spec.follower_accel_mps2[0])
@@ -290,7 +291,7 @@ def analyse(case: Case, path: str | Path = "<case>", trust: bool = False, follow
     else:
         brake = last_brake_onset(trace["lead_cmd_mps2"], hit)
         onset, kind = (brake, "lead_brake_onset") if brake is not None else (0, "episode_start")
-    counterfactual = _counterfactual(case, onset, dt, follower)  # the same follower, already allowed above
+    counterfactual = _counterfactual(case, onset, dt, follower, trust)
     v_f, v_l = trace["follower_speed_mps"][hit - 1], trace["lead_speed_mps"][hit - 1]
     return {
         "format": FORMAT,
