@@ -7,10 +7,28 @@
     result = mjarl.attack("reaction_delay", out="runs/rd", episodes=4)   # the Python API (mjarl.api)
 """
 
-# First of all: SIGINT and SIGTERM are recorded while MuJoCo and torch import (mjarl.interrupts).
-from mjarl import interrupts as _interrupts
+# First of all, before any other import (mjarl.interrupts' own included): SIGINT and SIGTERM are recorded,
+# where their handlers are still Python's defaults, by a bare recorder that mjarl.interrupts then takes over
+# with what it caught, while MuJoCo and torch import. Only the interpreter's own start-up comes before this.
+import signal as _signal
 
-_interrupts.hold()
+_early: list[int] = []
+
+
+def _early_record(signum: int, frame: object) -> None:
+    _early.append(signum)
+
+
+for _sig, _default in ((_signal.SIGINT, _signal.default_int_handler), (_signal.SIGTERM, _signal.SIG_DFL)):
+    if _signal.getsignal(_sig) is _default:
+        try:
+            _signal.signal(_sig, _early_record)
+        except ValueError:  # imported in a thread other than the main one: signals are not its to handle
+            break
+
+from mjarl import interrupts as _interrupts  # noqa: E402
+
+_interrupts.hold(_early, _early_record)
 
 import os  # noqa: E402
 import sys  # noqa: E402

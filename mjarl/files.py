@@ -26,6 +26,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
+from mjarl import reading
 from mjarl.errors import MjarlError
 
 
@@ -381,11 +382,11 @@ def _grows(held: object, asked: object) -> bool:
 def read_card(path: str | Path) -> dict:
     """A JSON card (config.json, campaign.json, ...) as a dict, or a RunFolderError naming the file."""
     path = Path(path)
-    try:
-        card = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
-        why = " ".join(str(exc).split())[:200] or type(exc).__name__
-        raise RunFolderError(f"{str(path)!r} is not a readable card ({why}): restore it or use a new folder") from exc
+    try:  # UTF-8, nesting depth and string lengths bounded (`mjarl.reading`)
+        card = reading.parse_json(reading.read_text(path, "card", max_bytes=64 * 2**20), "it")
+    except reading.DataFileError as exc:
+        why = " ".join(str(exc).split())[:200]
+        raise RunFolderError(f"{str(path)!r} is not a readable card ({why}): restore it or use a new folder") from None
     if not isinstance(card, dict):
         raise RunFolderError(f"{str(path)!r} is not a card (a JSON object), got {type(card).__name__}: restore it or "
                              "use a new folder")

@@ -21,10 +21,8 @@ over these for as long as they run.
 from __future__ import annotations
 
 import contextlib
-import os
 import signal
 import sys
-import threading
 from collections.abc import Iterator
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -53,25 +51,35 @@ def _raise(signum: int, frame: object) -> None:
 
 
 def _main_thread() -> bool:
+    import threading  # here, not at the top: `hold` runs before anything but `signal` is imported
+
     return threading.current_thread() is threading.main_thread()
 
 
 def is_cli() -> bool:
     """Whether this process is the `mjarl` command: the console script, or `python -m mjarl`."""
+    import os
+
     if sys.argv and os.path.basename(sys.argv[0]) in ("mjarl", "mjarl.exe"):
         return True
     orig = list(getattr(sys, "orig_argv", []))
     return any(a == "-m" and b == "mjarl" for a, b in zip(orig, orig[1:], strict=False))
 
 
-def hold() -> None:
+def hold(early: list[int] | None = None, early_handler: object = None) -> None:
     """Record SIGINT and SIGTERM instead of acting on them, where their handlers are still the defaults
-    (a handler of the user's own is left alone) and this is the main thread."""
-    if not _main_thread():
-        return
+    (a handler of the user's own is left alone) and this is the main thread (elsewhere `signal.signal`
+    raises ValueError). `early_handler`: the bare recorder `mjarl/__init__.py` installs before importing
+    this module, which counts as the default and is replaced; `early`: the signals it caught."""
     for sig in SIGNALS:
-        if signal.getsignal(sig) is _DEFAULTS[sig]:
-            _held[sig] = signal.signal(sig, _record)
+        current = signal.getsignal(sig)
+        if current is _DEFAULTS[sig] or (early_handler is not None and current is early_handler):
+            try:
+                signal.signal(sig, _record)
+            except ValueError:  # not the main thread: signals are the main thread's to handle
+                return
+            _held[sig] = _DEFAULTS[sig]
+    _received.extend(early or ())  # after the handlers changed hands, so none falls between them
 
 
 def release() -> None:

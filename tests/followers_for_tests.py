@@ -194,3 +194,8 @@ class DelayedBraker:
 
 def delayed_braker(delay_s=1.5, brake_mps2=3.0):
     return DelayedBraker(delay_s, brake_mps2)
+
+
+def broken_factory(**kwargs):
+    """A factory that raises while it builds its follower (a bad checkpoint, a missing dependency)."""
+    raise RuntimeError(f"cannot build the model from {sorted(kwargs)}")

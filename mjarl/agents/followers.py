@@ -55,7 +55,7 @@ import numpy as np
 
 from mjarl.agents import formats, loaders, trust
 from mjarl.agents.controllers import FOLLOWERS
-from mjarl.agents.interface import FollowerError, has_interface, is_module, split_pin
+from mjarl.agents.interface import FollowerError, FollowerFailed, has_interface, is_module, split_pin
 from mjarl.agents.learned import TRAINED
 from mjarl.agents.zoo import ZOO
 from mjarl.sim.core import Observation
@@ -184,7 +184,7 @@ class RowInBatch:
                                for f in (field.name for field in dataclasses.fields(obs))})
         out = np.asarray(self.inner.act(batch))
         if out.ndim == 0 or out.shape[0] != self.worlds:
-            raise FollowerError(f"follower {self.name!r} returned shape {out.shape} for {self.worlds} worlds; "
+            raise FollowerFailed(f"follower {self.name!r} returned shape {out.shape} for {self.worlds} worlds; "
                                 f"expected ({self.worlds},) or ({self.worlds}, 1)")
         return out[self.row:self.row + 1]
 
@@ -231,8 +231,10 @@ class GuardedFollower:
         try:
             yield
         except Exception as exc:
+            if isinstance(exc, FollowerFailed):
+                raise
             detail = str(exc).splitlines()[0] if str(exc) else ""
-            raise FollowerError(f"follower {self.name!r} raised {type(exc).__name__} in act(): {detail}") from exc
+            raise FollowerFailed(f"follower {self.name!r} raised {type(exc).__name__} in act(): {detail}") from exc
 
     def check(self, obs: Observation, raw: object) -> np.ndarray:
         """`act`'s checks of the inner follower's reply `raw` to `obs` (`mjarl.agents.batched` asks the
@@ -240,7 +242,7 @@ class GuardedFollower:
         n = len(obs.gap_m)
         accel = np.asarray(raw, dtype=np.float64)
         if accel.shape not in ((n,), (n, 1)):
-            raise FollowerError(f"follower {self.name!r} returned shape {accel.shape} for {n} worlds; "
+            raise FollowerFailed(f"follower {self.name!r} returned shape {accel.shape} for {n} worlds; "
                                 f"expected ({n},) or ({n}, 1)")
         accel = accel.reshape(n).copy()
         bad = ~np.isfinite(accel)

@@ -10,6 +10,12 @@ class FollowerError(MjarlError):
     """A follower that cannot be loaded or breaks the interface."""
 
 
+class FollowerFailed(FollowerError):
+    """The follower under test failed: its code raised (in `act`, `reset` or its factory), or it returned
+    the wrong shape. Not bad input: the command line exits 4 for it (README, "Exit statuses"), so that CI
+    tells a broken model from a found collision (1) and from a mistyped name (2)."""
+
+
 def split_pin(name: str) -> tuple[str, str | None]:
     """'path.pt@<sha256>' -> (path, sha256); a name without a 64-hex pin -> (name, None)."""
     path, at, pin = name.rpartition("@")

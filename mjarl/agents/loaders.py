@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from mjarl.agents import formats
-from mjarl.agents.interface import FollowerError, has_interface, is_module, split_pin
+from mjarl.agents.interface import FollowerError, FollowerFailed, has_interface, is_module, split_pin
 from mjarl.agents.learned import SHIPPED, TRAINED
 from mjarl.agents.trust import file_sha256
 from mjarl.reading import DataFileError, Verified, VerifyError, parse_json, read_verified
@@ -78,12 +78,21 @@ def _import_factory(name: str, module_name: str, attr: str) -> Callable[..., Any
             factory = getattr(factory, part)
     except ImportError as exc:
         raise FollowerError(f"cannot import follower factory {name!r}: {exc}") from None
+    except Exception as exc:  # the module's own code raised while it imported: the follower failed
+        raise FollowerFailed(f"follower factory {name!r}: importing {module_name!r} raised {type(exc).__name__}: "
+                             f"{_first_line(exc)}") from exc
     except AttributeError:
         raise FollowerError(f"cannot import follower factory {name!r}: module {module_name!r} has no {attr!r}") \
             from None
     if not callable(factory):
         raise FollowerError(f"follower factory {name!r} is a {type(factory).__name__}, not a callable")
     return factory
+
+
+def _first_line(exc: BaseException) -> str:
+    """An exception's message as one line of at most 300 characters."""
+    text = " ".join(str(exc).split())
+    return text[:297] + "..." if len(text) > 300 else text
 
 
 def _load_weights_into(name: str, module: object, attr: str, weights: str) -> str:
@@ -124,9 +133,11 @@ def from_factory(name: str) -> object:
         follower = factory(**args)
     except TypeError as exc:
         if not args:
-            raise
+            raise FollowerFailed(f"follower factory {name!r} raised TypeError: {_first_line(exc)}") from exc
         raise FollowerError(f"follower factory {name!r} does not take the arguments {sorted(args)}: {exc}") \
             from None
+    except Exception as exc:  # the user's factory raised: the follower under test failed, not the input
+        raise FollowerFailed(f"follower factory {name!r} raised {type(exc).__name__}: {_first_line(exc)}") from exc
     hashes = _file_hashes(args)
     sha = _load_weights_into(name, follower, attr, weights) if weights is not None else None
     if not has_interface(follower):

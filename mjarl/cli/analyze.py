@@ -34,6 +34,13 @@ def register(subparsers: common.Subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from mjarl.experiments import modes
 
+    try:
+        modes.find_cases(Path(args.path))
+    except modes.NoCases as exc:  # a clean run: nothing collided, which is no error
+        print(f"no cases: {exc}")
+        args.result = {"command": "analyze", "analysis": None, "cases": 0, "at_fault": 0, "avoidable": 0,
+                       "reproduced": [], "diverged": [], "modes": []}
+        return 0
     path = modes.analyze(Path(args.path), Path(args.out) if args.out else None, media=not args.no_media,
                          progress=not args.quiet, trust=args.trust_follower, jobs=args.jobs)
     result = json.loads(path.read_text())

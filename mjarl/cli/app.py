@@ -4,6 +4,7 @@ signal at any moment (`mjarl.interrupts`)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import errno
 import json
 import os
@@ -17,6 +18,12 @@ from mjarl.errors import MjarlError
 
 RESUMABLE = ("attack", "campaign", "power", "train-follower")
 """Commands whose folder resumes when the same command is run again."""
+
+BAD_INPUT = 2
+"""Exit status of bad input or a refused folder (README, "Exit statuses": the one table of them)."""
+FOLLOWER_FAILED = 4
+"""Exit status of a follower under test that failed: it raised, or returned the wrong shape (or NaN, where
+a command counts that as failing: gate, attack --fail-on-collision)."""
 
 
 def main(argv: list[str], build_parser: Callable[[], argparse.ArgumentParser]) -> int:
@@ -39,50 +46,109 @@ def main(argv: list[str], build_parser: Callable[[], argparse.ArgumentParser]) -
         return status
 
 
+def _json_asked(argv: list[str]) -> bool:
+    return "--json" in argv
+
+
+def emit_json(command: str, status: int, **entries: object) -> None:
+    """The one JSON object on stdout of a command run with --json that ended without a result of its own
+    (an error, a signal): its command, exit status and what stopped it."""
+    print(json.dumps(finite({"command": command, **entries, "exit_status": status})), flush=True)
+
+
 def stopped(command: str, signum: int, argv: list[str]) -> int:
     """One line for a command a signal stopped (outside a clean stop of its own); 128 + the signal."""
     name = signal.Signals(signum).name
     again = f"; rerun to resume: {shlex.join(['mjarl', *argv])}" if command in RESUMABLE else ""
     print(f"mjarl{' ' + command if command else ''}: stopped by {name}{again}", file=sys.stderr, flush=True)
+    if _json_asked(argv):
+        emit_json(command, 128 + signum, error=f"stopped by {name}")
     return 128 + signum
 
 
+def _parse(argv: list[str], parser: argparse.ArgumentParser) -> argparse.Namespace | int:
+    """The parsed arguments, or argparse's exit status (its usage and one error line on stderr; with
+    --json also the JSON object, which argparse itself never prints)."""
+    import io
+
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return parser.parse_args(argv)
+    except SystemExit as exc:
+        text = captured.getvalue()
+        sys.stderr.write(text)
+        status = exc.code if isinstance(exc.code, int) else BAD_INPUT
+        if status and _json_asked(argv):
+            lines = [line for line in text.splitlines() if line.strip()]
+            emit_json(next((a for a in argv if not a.startswith("-")), ""), status,
+                      error=lines[-1] if lines else "invalid arguments")
+        return status
+
+
 def run(argv: list[str], parser: argparse.ArgumentParser) -> int:
-    """`main` within its signal handling: the command's own exit status, or the one line of an error."""
-    args = parser.parse_args(argv)
+    """`main` within its signal handling: the command's own exit status, or the one line of an error, by
+    the one contract of README's "Exit statuses": 2 bad input or a refused folder (an unwritable one
+    included), 4 the follower under test failed, 128 + a signal; each command's own outcomes besides."""
+    parsed = _parse(argv, parser)
+    if isinstance(parsed, int):
+        return parsed
+    args = parsed
     args.argv = list(argv)  # for a command that records how it was run (`mjarl power`)
-    from mjarl.testing.attack import WRITE_ERRNOS, RunInterrupted
+    from mjarl.agents.interface import FollowerFailed
+    from mjarl.testing.attack import RunInterrupted
 
     again = shlex.join(["mjarl", *argv])
+    json_mode = getattr(args, "json", False)
+
+    def refuse(message: str, status: int) -> int:
+        print(f"mjarl {args.command}: {message}", file=sys.stderr)
+        if json_mode:
+            emit_json(args.command, status, error=message)
+        return status
+
     try:
-        if getattr(args, "json", False):
-            return as_json(args)
-        return args.func(args)
+        return as_json(args) if json_mode else args.func(args)
+    except FollowerFailed as exc:  # the model under test broke: not the user's input, not a collision
+        return refuse(f"follower failed: {exc}", FOLLOWER_FAILED)
     except MjarlError as exc:  # bad input: one line; anything else is a bug and keeps its traceback
         exc = MjarlError(str(exc) + foreign_flags(parser, args.command, str(exc)))
-        print(f"mjarl {args.command}: error: {exc}", file=sys.stderr)
-        if getattr(args, "json", False):
-            print(json.dumps({"command": args.command, "exit_status": 2, "error": str(exc)}))
-        return 2
+        return refuse(f"error: {exc}", BAD_INPUT)
     except RunInterrupted as exc:
         name = signal.Signals(exc.signum).name
         print(f"mjarl {args.command}: stopped by {name} ({exc}); resume with: {again}", file=sys.stderr)
+        if json_mode:
+            emit_json(args.command, 128 + exc.signum, error=f"stopped by {name}", resume=again)
         return 128 + exc.signum
     except OSError as exc:
-        if exc.errno not in WRITE_ERRNOS:
+        message = _os_error(exc, args.command, again)
+        if message is None:
             raise
-        fix = "free space" if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG) else "fix that"
-        hint = f"; the folder resumes: {fix}, then rerun {again}" if args.command in RESUMABLE else ""
-        print(f"mjarl {args.command}: error: cannot write {exc.filename or 'a file'}: {exc.strerror}{hint}",
-              file=sys.stderr)
-        return 1
+        return refuse(message, BAD_INPUT)
+    except Exception as exc:  # a bug in mjarl: its traceback follows; a CI system still gets its object
+        if json_mode:
+            emit_json(args.command, 1, error=f"internal error: {type(exc).__name__}: {exc}")
+        raise
+
+
+def _os_error(exc: OSError, command: str, again: str) -> str | None:
+    """The one line for a file system error on a path the user gave (a name too long, a folder that takes
+    no more data or none at all: bad input or a refused folder, status 2); None for any other OSError."""
+    from mjarl.testing.attack import WRITE_ERRNOS
+
+    if exc.errno == errno.ENAMETOOLONG:
+        where = str(exc.filename or "a path")
+        return f"error: {where[:160]!r}: file name too long (at most 255 bytes per folder or file name)"
+    if exc.errno not in WRITE_ERRNOS:
+        return None
+    fix = "free space" if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG) else "fix that"
+    hint = f"; the folder resumes: {fix}, then rerun {again}" if command in RESUMABLE else ""
+    return f"error: cannot write {exc.filename or 'a file'}: {exc.strerror}{hint}"
 
 
 def as_json(args: argparse.Namespace) -> int:
     """Run a command with --json: everything it prints goes to stderr, and stdout gets one JSON object,
     the command's `args.result` with its "exit_status" (README: "Machine-readable output")."""
-    import contextlib
-
     with contextlib.redirect_stdout(sys.stderr):
         status = args.func(args)
     print(json.dumps(finite({**getattr(args, "result", {"command": args.command}), "exit_status": status})),

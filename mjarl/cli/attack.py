@@ -31,7 +31,8 @@ def register(subparsers: common.Subparsers) -> None:
     p.add_argument("--out", required=True, help="run folder; rerunning with it resumes (or, asked for more "
                    "--episodes than it holds, extends)")
     p.add_argument("--fail-on-collision", action="store_true",
-                   help="exit with status 1 if the run holds any collision (for CI)")
+                   help="exit with status 1 if the run holds any collision, 4 if the follower returned NaN or inf "
+                   "in any episode (for CI)")
     common.add_quiet(p)
     common.add_json(p)
     common.add_yes(p)
@@ -57,9 +58,13 @@ def run(args: argparse.Namespace) -> int:
     rows = attack.rows()
     args.result = attack_result(config, attack.follower_name, args.out, rows)
     hits = args.result["collision_episodes"]
-    print(f"{config.adversary} vs {attack.follower_name}: {len(rows)} episodes, {len(hits)} collisions"
+    lo, hi = config.lead_speed_mps  # said, because gate's and power's default range is another
+    print(f"{config.adversary} vs {attack.follower_name}, lead speed range [{lo:g}, {hi:g}] m/s: {len(rows)} "
+          f"episodes, {len(hits)} collisions"
           + (f", first in episode {min(hits)}" if hits else "") + headway_text(rows) + follower_trouble(args.result)
           + f"; rows in {args.out}/episodes.csv, cases in {args.out}/cases/")
+    if args.fail_on_collision and args.result["follower_failures"]:
+        return 4  # a follower that returned NaN or inf failed, whether or not something also collided
     return 1 if hits and args.fail_on_collision else 0
 
 

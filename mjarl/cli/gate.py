@@ -14,9 +14,11 @@ def register(subparsers: common.Subparsers) -> None:
 
     p = subparsers.add_parser(
         "gate", help="a CI gate: replay a case corpus against a follower, attack it for a budget; exit 1 on any "
-        "collision", description="Replay every case of --cases against FOLLOWER (a collision fails the case), then "
-        "attack it for --episodes (any collision fails the attack). Exit status: 0 nothing collided, 1 something "
-        "did, 2 bad input. --junit writes JUnit XML: one testcase per case and one for the attack.")
+        "collision, 4 if the follower fails", description="Replay every case of --cases against FOLLOWER (a "
+        "collision fails the case), then attack it for --episodes (any collision fails the attack). Exit status: 0 "
+        "nothing collided, 1 something did, 4 the follower failed (raised, NaN or inf, wrong shape), 2 bad input. "
+        "--junit writes JUnit XML: one testcase per case and one for the attack, <failure> for a collision, "
+        "<error> for a follower that failed.")
     p.add_argument("follower", metavar="FOLLOWER", help="the follower under test (as attack's --follower)")
     p.add_argument("--cases", nargs="+", metavar="PATH",
                    help="case files, or folders of them (*.json, searched recursively)")
@@ -38,24 +40,36 @@ def register(subparsers: common.Subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from mjarl import files
+    from mjarl.agents.interface import FollowerFailed
     from mjarl.testing.attack import StopSignals
-    from mjarl.testing.gate import GateConfig, run_gate
+    from mjarl.testing.gate import GateConfig, GateResult, follower_failed, run_gate
 
-    config = options.config_from(GateConfig, args, cases=tuple(args.cases or ()))
     if args.junit and not Path(args.junit).resolve().parent.is_dir():
         raise MjarlError(f"--junit {args.junit}: its folder does not exist")
-    common.trust_named(args.follower)
-    with StopSignals() as stop:
-        result = run_gate(config, out=args.out, trust=args.trust_follower, progress=not args.quiet, should_stop=stop)
+    try:
+        config = options.config_from(GateConfig, args, cases=tuple(args.cases or ()))
+        common.trust_named(args.follower)
+        with StopSignals() as stop:
+            result = run_gate(config, out=args.out, trust=args.trust_follower, progress=not args.quiet,
+                              should_stop=stop)
+    except FollowerFailed as exc:  # before any check ran (building it raised): still one testcase, an error
+        result = GateResult(follower=args.follower, checks=(follower_failed("load the follower", "mjarl.gate.load",
+                                                                            0.0, exc),))
+    if args.episodes:  # said, because attack's default range is another (README, "In CI")
+        lo, hi = args.lead_speed_mps
+        print(f"gate {args.follower}: the attack's lead speed range [{lo:g}, {hi:g}] m/s (--lead-speed)")
     for check in result.checks:
-        print(f"{'FAIL' if check.failure else 'ok  '} {check.name}" + (f": {check.failure}" if check.failure else ""))
+        why = check.error or check.failure
+        mark = "ERROR" if check.error else "FAIL " if check.failure else "ok   "
+        print(f"{mark} {check.name}" + (f": {why}" if why else ""))
     attack = next((c.data for c in result.checks if c.classname.endswith("attack")), None)
     lowest = (f"; attack's lowest min t_h {attack['lowest_min_headway_s']:.3f} s (episode "
               f"{attack['lowest_min_headway_episode']})" if attack and attack["lowest_min_headway_s"] is not None
               else "")
+    failed = f", the follower failed in {result.errors}" if result.errors else ""
     print(f"gate {args.follower}: {'passed' if result.passed else 'FAILED'}, {result.failures} of "
-          f"{len(result.checks)} checks collided{lowest}")
+          f"{len(result.checks)} checks collided{failed}{lowest}")
     if args.junit:
         print(f"junit: {files.atomic_write_text(Path(args.junit), result.junit_xml())}")
     args.result = {"command": "gate", **result.as_dict(), "junit": args.junit}
-    return 0 if result.passed else 1
+    return result.exit_status

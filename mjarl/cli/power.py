@@ -56,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
     print(path.read_text().split("## Every cell")[0].rstrip())
     summary = json.loads((path.parent / "power.json").read_text())
     print(f"\n{lowest_cell_text(summary['cells'])}")
+    ranges = ", ".join(f"[{lo:g}, {hi:g}]" for lo, hi in config.lead_speeds_mps)
+    print(f"lead speed ranges: {ranges} m/s (--lead-speeds)")  # said: attack's default range is another
     print(f"full table: {path}")
     args.result = {"command": "power", "out": str(path.parent), "report": str(path),
                    "power_json": str(path.parent / "power.json"), "cells": summary["cells"],

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from mjarl.cli import common
 from mjarl.errors import MjarlError
@@ -20,7 +21,9 @@ def register(subparsers: common.Subparsers) -> None:
         "are named); diverged (no such collision). Exit status: 0 every case bit-exact, 3 some reproduced and "
         "none diverged, 1 some diverged, 2 bad input. With --follower another follower: 0 none still "
         "collides, 1 some do.")
-    p.add_argument("cases", nargs="+", metavar="CASE", help="case files (cases/episode_N.json of a run)")
+    p.add_argument("cases", nargs="+", metavar="CASE", help="case files (cases/episode_N.json of a run), or folders "
+                   "holding them (a run folder: its cases); a folder without any, or a pattern such as "
+                   "DIR/cases/*.json that matched nothing, is a run without collisions: \"no cases\", exit 0")
     p.add_argument("--follower", help="replay the lead's actions against this follower instead")
     common.add_viewer_options(p, rerun="save a Rerun recording of the replay (one CASE)",
                               video="render an offscreen video of the replay (one CASE)",
@@ -31,6 +34,7 @@ def register(subparsers: common.Subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from mjarl.agents.interface import FollowerFailed
     from mjarl.experiments.summaries import per_mode, replayed
     from mjarl.testing.cases import EXIT_STATUS, Case, replay
 
@@ -38,6 +42,11 @@ def run(args: argparse.Namespace) -> int:
         raise MjarlError("--rerun, --video and --plot take one CASE at a time")
     common.check_viewer(args)
     common.trust_named(args.follower)
+    args.cases = case_paths(args.cases)
+    if not args.cases:
+        print("no cases: nothing collided, nothing to replay")
+        args.result = {"command": "replay", "follower": args.follower, "cases": [], "collided": 0, "verdicts": {}}
+        return 0
     verdicts: dict = {}
     still_collide, collided, others = [], 0, 0
     entries: list[dict] = []
@@ -47,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             result = replay(case, follower=args.follower, trace=bool(args.rerun or args.video or args.plot),
                             trust=args.trust_follower)
+        except FollowerFailed as exc:  # the follower under test broke: exit 4, not bad input
+            raise FollowerFailed(f"{path}: {exc}") from None
         except MjarlError as exc:
             raise MjarlError(f"{path}: {exc}") from None
         still_collide.append(((case.analysis or {}).get("mode"), result.collided))
@@ -71,6 +82,30 @@ def run(args: argparse.Namespace) -> int:
     print(f"{verdicts.get('bit-exact', 0)}/{len(args.cases)} cases replayed bit for bit ({counts})")
     worst = "diverged" if "diverged" in verdicts else "reproduced" if "reproduced" in verdicts else "bit-exact"
     return EXIT_STATUS[worst]
+
+
+def case_paths(items: list[str]) -> list[str]:
+    """The case files `items` name: files as given, a folder's cases (`mjarl.experiments.modes.find_cases`;
+    none in a run without collisions), and a glob pattern the shell left unexpanded (no file matched it)
+    inside an existing folder expanded here (to nothing). Anything else missing stays, for `Case.load` to
+    refuse by name."""
+    import glob
+
+    from mjarl.experiments import modes
+
+    found: list[str] = []
+    for item in items:
+        path = Path(item)
+        if path.is_dir():
+            try:
+                found += [str(p) for p in modes.find_cases(path)]
+            except modes.NoCases:
+                pass
+        elif not path.exists() and glob.has_magic(item) and Path(item).parent.is_dir():
+            found += sorted(glob.glob(item))
+        else:
+            found.append(item)
+    return found
 
 
 def print_per_mode(tally: list[tuple[str, int, int]] | None) -> None:

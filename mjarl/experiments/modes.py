@@ -54,8 +54,14 @@ MEDIA_TAIL_S = 20.0
 """The representative's video and recording show the last seconds before the impact."""
 
 
+class NoCases(CaseError):
+    """A folder that holds no collision cases: a run or campaign without collisions, not bad input (the
+    commands say "no cases" and exit 0)."""
+
+
 def find_cases(path: Path) -> list[Path]:
-    """Case files under `path` (a case file, a run, a campaign or any folder), sorted."""
+    """Case files under `path` (a case file, a run, a campaign or any folder), sorted; `NoCases` for a
+    folder without any."""
     path = Path(path)
     if path.is_file():
         return [path]
@@ -70,7 +76,7 @@ def find_cases(path: Path) -> list[Path]:
         if f'"format": "{CASE_FORMAT}"'.encode() in head:
             found.append(p)
     if not found:
-        raise CaseError(f"{str(path)!r} holds no collision cases ({CASE_FORMAT} files): nothing to analyse")
+        raise NoCases(f"{str(path)!r} holds no collision cases ({CASE_FORMAT} files): nothing to analyse")
     return found
 
 
@@ -79,9 +85,14 @@ def run_info(case_path: Path, case: Case) -> dict:
     from the case)."""
     config = case_path.parent.parent / "config.json"
     if case_path.parent.name == "cases" and config.is_file():
-        c = json.loads(config.read_text())
-        return {"follower": c["follower"], "adversary": compat.method_of_card(c),
-                "lead_speed_mps": list(c["lead_speed_mps"]), "seed": c["seed"], "run": str(case_path.parent.parent)}
+        c = files.read_card(config)
+        try:
+            return {"follower": str(c["follower"]), "adversary": compat.method_of_card(c),
+                    "lead_speed_mps": [float(v) for v in c["lead_speed_mps"]], "seed": int(c["seed"]),
+                    "run": str(case_path.parent.parent)}
+        except (KeyError, TypeError, ValueError) as exc:
+            raise files.RunFolderError(f"{str(config)!r} is not a run card (entry {exc} missing or malformed): "
+                                       "restore it") from None
     return {"follower": case.follower, "adversary": None, "lead_speed_mps": list(case.spec.lead_speed_mps),
             "seed": case.seed, "run": str(case_path.parent)}
 

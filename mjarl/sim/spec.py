@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
+from mjarl import reading
 from mjarl.errors import ConfigError
 from mjarl.sim import resources
 
@@ -270,11 +270,10 @@ def _with_friction_values(table: dict) -> dict:
 
 def load_domain(path: Path) -> dict[str, TaskSpec]:
     """Parse one domain file into {task name: TaskSpec}."""
-    with open(path, "rb") as f:
-        try:
-            table = tomllib.load(f)
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError, RecursionError) as exc:
-            raise SpecError(f"{path}: not valid TOML: {str(exc)[:200] or type(exc).__name__}") from exc
+    try:  # bytes, UTF-8, nesting depth and string lengths bounded (`mjarl.reading`)
+        table = reading.read_toml(path, "task file")
+    except reading.DataFileError as exc:
+        raise SpecError(f"{path}: {exc}") from None
     try:
         defaults = _with_friction_values(_table(table.get("defaults", {}), "[defaults]"))
     except SpecError as exc:
@@ -290,6 +289,12 @@ def load_domain(path: Path) -> dict[str, TaskSpec]:
         unknown = sorted(set(values) - fields)
         if unknown:
             raise SpecError(f"{path}: task {name!r} has unknown keys {unknown}; known: {sorted(fields)}")
+        missing = sorted(f.name for f in dataclasses.fields(TaskSpec)
+                         if f.name not in values and f.default is dataclasses.MISSING
+                         and f.default_factory is dataclasses.MISSING)
+        if missing:  # TaskSpec() would raise a TypeError naming only its own signature
+            raise SpecError(f"{path}: task {name!r} lacks the required keys {missing} (in [defaults] or "
+                            f"[task.{name}])")
         try:
             specs[name] = TaskSpec(**values)
         except SpecError as exc:

@@ -39,6 +39,7 @@ import numpy as np
 
 from mjarl import platform
 from mjarl.agents.controllers import FullBrake
+from mjarl.agents.interface import FollowerFailed
 from mjarl.errors import MjarlError
 from mjarl.sim.spec import TaskSpec
 from mjarl.sim.vehicle import GRAVITY_MPS2, load_highway
@@ -261,6 +262,8 @@ def analyse(case: Case, path: str | Path = "<case>", trust: bool = False, follow
     spec, dt = case.spec, case.spec.control_timestep_s
     try:
         run = CaseRun(case, follower, trace=True, trust=trust)
+    except FollowerFailed as exc:  # the follower's own code raised: exit 4, not bad input
+        raise FollowerFailed(f"{str(path)!r}: {exc}") from None
     except MjarlError as exc:
         raise CaseError(f"{str(path)!r}: {exc}") from None
     if not run.own:

@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mjarl import files
+from mjarl import files, reading
 from mjarl.errors import MjarlError
+from mjarl.sim.core import MAX_WORLDS
 from mjarl.sim.spec import TaskSpec
 
 FORMAT = "mjarl-case/1"
@@ -126,10 +127,10 @@ class Case:
         if size > MAX_CASE_BYTES:
             raise CaseError(f"{str(path)!r} is {size / 2**20:.0f} MiB, larger than any case file "
                             f"({MAX_CASE_BYTES / 2**20:.0f} MiB at most)")
-        try:
-            d = json.loads(path.read_text())
-        except (ValueError, UnicodeDecodeError, RecursionError) as exc:  # JSONDecodeError is a ValueError
-            raise CaseError(f"{str(path)!r} is not a case file (invalid JSON: {_short(exc)})") from exc
+        try:  # UTF-8, nesting depth and string lengths bounded (`mjarl.reading`)
+            d = reading.read_json(path, "case file", max_bytes=MAX_CASE_BYTES)
+        except reading.DataFileError as exc:
+            raise CaseError(f"{str(path)!r} is not a case file ({_short(exc)})") from None
         if not isinstance(d, dict) or d.get("format") != FORMAT:
             raise CaseError(f"{str(path)!r} is not a {FORMAT} case file")
         try:
@@ -222,14 +223,18 @@ def check_content(case: Case) -> None:
 
 
 def _geometry(value: object) -> dict | None:
-    """A case file's batch geometry, checked: {"worlds": N >= 1, "row": 0 <= i < N}, or None."""
+    """A case file's batch geometry, checked: {"worlds": 1 <= N <= MAX_WORLDS, "row": 0 <= i < N}, or None.
+    The world count is a resource request: a replay evaluates the follower on that many copies of the
+    world each step (10^9 of them hung a replay at 2.3 GB), and no attack runs more than MAX_WORLDS."""
     if value is None:
         return None
     if not isinstance(value, dict):
         raise ValueError(f"geometry must be an object, got {value!r}")
     worlds, row = value["worlds"], value["row"]
-    if not (isinstance(worlds, int) and isinstance(row, int) and 0 <= row < worlds):
-        raise ValueError(f"geometry must be worlds >= 1 and 0 <= row < worlds, got {value!r}")
+    if not (isinstance(worlds, int) and isinstance(row, int) and not isinstance(worlds, bool)
+            and 1 <= worlds <= MAX_WORLDS and 0 <= row < worlds):
+        raise ValueError(f"geometry must be 1 <= worlds <= {MAX_WORLDS} (the most worlds a run has) and "
+                         f"0 <= row < worlds, got {_short(value, 120)}")
     return {"worlds": worlds, "row": row}
 
 

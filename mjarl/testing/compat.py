@@ -19,9 +19,9 @@ reported as today's. A format dropped from this table must get a release note.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
+from mjarl import files
 from mjarl.errors import ConfigError
 from mjarl.testing import methods
 
@@ -40,8 +40,8 @@ def refuse_0_1_folder_for_another_method(out: Path, adversary: str) -> None:
     if adversary == reference or not card.is_file():
         return
     try:
-        old = json.loads(card.read_text())
-    except (OSError, json.JSONDecodeError):
+        old = files.read_card(card)
+    except files.RunFolderError:
         return  # files.claim says what is wrong with it
     if isinstance(old, dict) and old.get("kind") == "attack" and "adversary" not in old:
         raise ConfigError(

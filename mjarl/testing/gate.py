@@ -1,6 +1,9 @@
 """A CI gate for a follower: replay a corpus of collision cases against it, then attack it for a small
 budget; it passes only if nothing collides. `mjarl gate` runs it and writes JUnit XML, one testcase per
-replayed case and one for the attack, a failure carrying the collision's step and impact speed.
+replayed case and one for the attack: a `<failure>` carries a collision's step and impact speed, an
+`<error>` a follower that failed (it raised, returned the wrong shape, or NaN or inf), so that CI tells a
+broken model (exit 4) from a found collision (exit 1). The XML is well formed for any follower name or
+path: control characters, which XML 1.0 cannot hold, are written as `\\xNN`.
 
     from mjarl.testing.gate import GateConfig, run_gate
     result = run_gate(GateConfig(follower="idm", cases=("tests/data/zoo_cases_abs_40ms",)))
@@ -10,6 +13,7 @@ replayed case and one for the attack, a failure carrying the collision's step an
 from __future__ import annotations
 
 import dataclasses
+import re
 import tempfile
 import time
 import xml.etree.ElementTree as ET
@@ -17,6 +21,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from mjarl.agents.interface import FollowerFailed
 from mjarl.errors import ConfigError, MjarlError
 from mjarl.testing import methods
 
@@ -66,7 +71,8 @@ class GateConfig:
 
 @dataclasses.dataclass(frozen=True)
 class Check:
-    """One testcase of the gate: a replayed case or the attack; `failure` says what collided (None: passed)."""
+    """One testcase of the gate: a replayed case or the attack; `failure` says what collided, `error` how
+    the follower failed (None and None: passed)."""
 
     name: str
     classname: str
@@ -74,6 +80,20 @@ class Check:
     failure: str | None = None
     details: str = ""
     data: dict = dataclasses.field(default_factory=dict)
+    error: str | None = None
+
+
+def follower_failed(name: str, classname: str, seconds: float, exc: BaseException) -> Check:
+    """The check of a follower that failed (`FollowerFailed`) where a case or the attack ran it."""
+    return Check(name=name, classname=classname, seconds=seconds, error=str(exc), details=str(exc))
+
+
+_NOT_XML = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f\ud800-\udfff\ufffe\uffff]")
+
+
+def xml_safe(text: object) -> str:
+    """`text` as XML 1.0 can hold it: a control character (or a lone surrogate) as `\\xNN`."""
+    return _NOT_XML.sub(lambda m: f"\\x{ord(m.group()):02x}", str(text))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,34 +105,49 @@ class GateResult:
 
     @property
     def passed(self) -> bool:
-        """True where nothing collided."""
-        return not any(c.failure for c in self.checks)
+        """True where nothing collided and the follower never failed."""
+        return not any(c.failure or c.error for c in self.checks)
 
     @property
     def failures(self) -> int:
-        """The checks that failed."""
+        """The checks that found a collision."""
         return sum(c.failure is not None for c in self.checks)
 
+    @property
+    def errors(self) -> int:
+        """The checks in which the follower failed."""
+        return sum(c.error is not None for c in self.checks)
+
+    @property
+    def exit_status(self) -> int:
+        """`mjarl gate`'s: 4 the follower failed somewhere, else 1 something collided, else 0."""
+        return 4 if self.errors else 1 if self.failures else 0
+
     def junit_xml(self) -> str:
-        """JUnit XML (testsuites > testsuite > testcase [> failure]), as CI systems read it."""
+        """JUnit XML (testsuites > testsuite > testcase [> failure | error]), as CI systems read it."""
         total = sum(c.seconds for c in self.checks)
-        suites = ET.Element("testsuites", name="mjarl gate", tests=str(len(self.checks)),
-                            failures=str(self.failures), errors="0", time=f"{total:.3f}")
-        suite = ET.SubElement(suites, "testsuite", name=f"mjarl gate {self.follower}", tests=str(len(self.checks)),
-                              failures=str(self.failures), errors="0", skipped="0", time=f"{total:.3f}")
+        counts = {"tests": str(len(self.checks)), "failures": str(self.failures), "errors": str(self.errors),
+                  "time": f"{total:.3f}"}
+        suites = ET.Element("testsuites", name="mjarl gate", **counts)
+        suite = ET.SubElement(suites, "testsuite", name=xml_safe(f"mjarl gate {self.follower}"), skipped="0",
+                              **counts)
         for c in self.checks:
-            case = ET.SubElement(suite, "testcase", classname=c.classname, name=c.name, time=f"{c.seconds:.3f}")
-            if c.failure:
-                failure = ET.SubElement(case, "failure", message=c.failure, type="collision")
-                failure.text = c.details or c.failure
+            case = ET.SubElement(suite, "testcase", classname=c.classname, name=xml_safe(c.name),
+                                 time=f"{c.seconds:.3f}")
+            if c.error:
+                error = ET.SubElement(case, "error", message=xml_safe(c.error), type="follower-failure")
+                error.text = xml_safe(c.details or c.error)
+            elif c.failure:
+                failure = ET.SubElement(case, "failure", message=xml_safe(c.failure), type="collision")
+                failure.text = xml_safe(c.details or c.failure)
         ET.indent(suites)
         return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(suites, encoding="unicode") + "\n"
 
     def as_dict(self) -> dict:
         """The gate's numbers for `mjarl gate --json`."""
-        return {"follower": self.follower, "passed": self.passed, "failures": self.failures,
-                "checks": [{"name": c.name, "kind": c.classname.rsplit(".", 1)[-1], "failure": c.failure, **c.data}
-                           for c in self.checks]}
+        return {"follower": self.follower, "passed": self.passed, "failures": self.failures, "errors": self.errors,
+                "checks": [{"name": c.name, "kind": c.classname.rsplit(".", 1)[-1], "failure": c.failure,
+                            "error": c.error, **c.data} for c in self.checks]}
 
 
 def case_files(items: tuple[str, ...] | list[str]) -> list[Path]:
@@ -140,6 +175,8 @@ def _replay_check(path: Path, follower: str, trust: bool) -> Check:
     case = Case.load(path)
     try:
         result = replay(case, follower=follower, trust=trust)
+    except FollowerFailed as exc:
+        return follower_failed(str(path), "mjarl.gate.replay", time.perf_counter() - start, exc)
     except MjarlError as exc:
         raise ConfigError(f"{path}: {exc}") from None
     data = {"path": str(path), "collided": result.collided, "collision_step": result.collision_step,
@@ -161,8 +198,13 @@ def _attack_check(config: GateConfig, out: Path | None, progress: bool,
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="mjarl-gate-") as scratch:
         folder = Path(out) if out is not None else Path(scratch) / "attack"
-        run = AttackRun(attack, folder)
-        if not run.run(progress=progress, should_stop=should_stop):
+        try:
+            run = AttackRun(attack, folder)
+            finished = run.run(progress=progress, should_stop=should_stop)
+        except FollowerFailed as exc:
+            return follower_failed(f"attack {attack.adversary}", "mjarl.gate.attack", time.perf_counter() - start,
+                                   exc)
+        if not finished:
             raise RunInterrupted(getattr(should_stop, "signum", None) or 2, f"the attack stopped after {run.finished} "
                                  f"of {attack.episodes} episodes")
         rows = run.rows()
@@ -173,7 +215,11 @@ def _attack_check(config: GateConfig, out: Path | None, progress: bool,
     data = {"episodes": len(rows), "collisions": len(hits), "collision_episodes": [int(r["episode"]) for r in hits],
             "lowest_min_headway_s": lowest, "lowest_min_headway_episode": at,
             "out": str(out) if out is not None else None}
-    failure = details = None
+    failure = details = error = None
+    failed = [r for r in rows if r.get("follower_failed") == "1"]
+    if failed:  # NaN or inf: the follower failed in those episodes, whatever else happened
+        error = (f"the follower returned NaN or inf in {len(failed)} of {len(rows)} episodes (first: episode "
+                 f"{min(int(r['episode']) for r in failed)})")
     if hits:
         first = hits[0]
         failure = (f"{len(hits)} collisions in {len(rows)} episodes; first in episode {first['episode']} at step "
@@ -183,7 +229,7 @@ def _attack_check(config: GateConfig, out: Path | None, progress: bool,
                             + (f" (case {out}/cases/episode_{int(r['episode']):06d}.json)" if out is not None else "")
                             for r in hits)
     return Check(name=name, classname="mjarl.gate.attack", seconds=time.perf_counter() - start, failure=failure,
-                 details=details or "", data=data)
+                 details="\n".join(d for d in (error, details) if d), data=data, error=error)
 
 
 def run_gate(config: GateConfig, out: str | Path | None = None, trust: bool = False, progress: bool = False,

@@ -10,7 +10,6 @@ from __future__ import annotations
 import csv
 import hashlib
 import io
-import json
 from pathlib import Path
 
 from mjarl import files
@@ -167,7 +166,11 @@ def verify(folder: Path) -> tuple[dict, list[dict]]:
     if ckpt.is_file():
         state = checkpoint.load(ckpt)
         prefix_rows(csv_path, int(state["finished"]), state.get("rows_sha256"), str(ckpt))
-    config = json.loads((folder / "config.json").read_text())
+    config = files.read_card(folder / "config.json")
+    episodes_total = config.get("episodes")
+    if not isinstance(episodes_total, int) or isinstance(episodes_total, bool) or episodes_total < 0:
+        raise files.RunFolderError(f"{str(folder / 'config.json')!r} is not a run card (episodes must be a "
+                                   f"non-negative integer, got {episodes_total!r:.60}): restore it")
     rows = read_rows(csv_path)
     episodes = [r.get("episode") for r in rows]
     try:
