@@ -48,11 +48,11 @@ finally:
     _interrupts.release_unless_cli()  # a library's caller gets a signal that came meanwhile, once imported
 
 
-_API = ("attack", "replay", "analyze", "power", "minimize", "api")
+_API = ("attack", "replay", "analyze", "power", "minimize", "gate", "api")
 
 
 def __getattr__(name: str) -> object:
-    """`mjarl.attack`, `mjarl.replay`, `mjarl.analyze`, `mjarl.power`, `mjarl.minimize` (and `mjarl.api`):
+    """`mjarl.attack`, `mjarl.replay`, `mjarl.analyze`, `mjarl.power`, `mjarl.minimize`, `mjarl.gate` (and `mjarl.api`):
     the Python API, imported on first use so that `import mjarl` stays as light as before."""
     if name in _API:
         import importlib

@@ -85,7 +85,8 @@ def test_trust_follower_stays_an_override_that_is_not_remembered(trust_list, tmp
     assert main(["replay", str(case_path)]) == 2
 
 
-def test_a_recorded_hash_is_checked_but_never_suffices(trust_list, tmp_path):
+def test_a_recorded_hash_is_checked_but_never_suffices(trust_list, tmp_path, monkeypatch):
+    monkeypatch.setattr(followers, "_NAMED_CODE", set())  # no factory named in this process (other tests do)
     ts = _ts(tmp_path / "f.pt")
     digest = followers.file_sha256(ts)
     for name, recorded in ((str(ts), digest), (f"{ts}@{digest}", None)):

@@ -273,12 +273,21 @@ def builtin(name: str) -> bool:
     return name in FOLLOWERS or name in TRAINED or name in ZOO
 
 
+_NAMED_CODE: set[str] = set()
+"""`package.module:factory` names (arguments included) the user named in this process: code is trusted by
+naming it, never remembered across processes, but a case this process's own attack found may replay here
+(`mjarl.replay(mjarl.attack(...))`) without naming it again."""
+
+
 def trust_named(name: str) -> None:
     """The user named follower `name` (on the command line or in Python): if it is a follower file, trust
     its bytes from now on (`mjarl.agents.trust.add`), so that the cases it finds replay later without a
-    flag. Built-in names and `module:factory` need no entry; a missing file is refused where it is loaded,
-    and so is a file that does not match its `@<sha256>` pin (its bytes are not trusted either)."""
+    flag; a `module:factory` is trusted for the rest of this process only (`_NAMED_CODE`). Built-in names
+    need no entry; a missing file is refused where it is loaded, and so is a file that does not match its
+    `@<sha256>` pin (its bytes are not trusted either)."""
     path = file_of(name)
+    if path is None and not builtin(name) and not is_object(name) and ":" in name:
+        _NAMED_CODE.add(name)
     if path is None or not Path(path).is_file():
         return
     _, pin = split_pin(formats.split_args(name)[0])
@@ -290,19 +299,20 @@ def trust_named(name: str) -> None:
         warnings.warn(f"{exc}; its cases will need --trust-follower to replay", stacklevel=2)
 
 
-def check_recorded(name: str, recorded_sha256: str | None, where: str, api: bool = False) -> str:
+def check_recorded(name: str, recorded_sha256: str | None, where: str) -> str:
     """Refuse to run a follower that a file (a case, a run's card) names, unless the user has chosen it:
     a built-in name, or a follower file whose bytes are on the user's trust list (`mjarl.agents.trust`).
     A SHA-256 recorded with the name (`recorded_sha256`, a `path@<sha256>` pin) must match the file too,
     but never suffices: anything else would let the file choose the code that runs (`module:factory`, a
     planted TorchScript file). Returns the name to load it by: a file's pinned to the SHA-256 checked here
     (`pinned`), so that the loader refuses any other bytes renamed over the path in between (trust is in
-    bytes, `mjarl.reading.read_verified`). `api`: the refusal speaks Python (`follower=`, `trust=True`)
-    rather than the command line's flags."""
+    bytes, `mjarl.reading.read_verified`). The refusals name the command line's flags; the Python API
+    says them as its own arguments (`mjarl.api.messages`)."""
     if builtin(name):
         return name
-    name_it, path_it, trust_it = (("follower=NAME", "follower=PATH", "trust=True") if api else
-                                  ("--follower NAME", "--follower PATH", "--trust-follower"))
+    if name in _NAMED_CODE:
+        return name  # code the user named in this process: what a case of its own attack names
+    name_it, path_it, trust_it = "--follower NAME", "--follower PATH", "--trust-follower"
     if is_object(name):
         raise FollowerError(
             f"{where} names the Python object follower {name!r}: mjarl does not run code a file chooses. Pass "
@@ -326,8 +336,7 @@ def check_recorded(name: str, recorded_sha256: str | None, where: str, api: bool
                                 f"{expected[:12]}..., but the file has {digest[:12]}...: it was replaced. Name a "
                                 f"follower yourself with {path_it}")
     if not trust.is_trusted(digest):
-        how = (f"pass trust=True (or mjarl.agents.trust.add({path!r}) once)" if api else
-               f"run `mjarl trust {path}` (or name it with --follower, or pass --trust-follower)")
+        how = f"run `mjarl trust {path}` (or name it with --follower, or pass --trust-follower)"
         raise FollowerError(
             f"{where} names the follower file {path!r} (SHA-256 {digest[:12]}...), which you have not trusted: "
             f"a hash a data file records proves nothing about who chose it. If you trust it, {how}"

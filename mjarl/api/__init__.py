@@ -24,6 +24,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from mjarl.api.messages import speaks_python
 from mjarl.api.results import EPISODE_DTYPE as EPISODE_DTYPE
 from mjarl.api.results import (
     AnalysisResult,
@@ -46,6 +47,7 @@ from mjarl.errors import ConfigError, MjarlError
 from mjarl.experiments.power import PowerConfig
 from mjarl.testing.attack import AttackConfig, RunInterrupted
 from mjarl.testing.cases import Case, ReplayResult
+from mjarl.testing.gate import GateConfig, GateResult
 from mjarl.testing.minimize import MinimizeResult
 
 __all__ = [
@@ -63,8 +65,11 @@ __all__ = [
     "PowerResult",
     "ReplayResult",
     "RunInterrupted",
+    "GateConfig",
+    "GateResult",
     "analyze",
     "attack",
+    "gate",
     "minimize",
     "power",
     "replay",
@@ -85,6 +90,7 @@ def _config(cls: type, base: Any, fields: dict) -> Any:
     return dataclasses.replace(base, **fields) if base is not None else cls(**fields)  # type: ignore[type-var]
 
 
+@speaks_python
 def attack(follower: Any = None, *, out: str | Path, config: AttackConfig | None = None, progress: bool = False,
            rerun: bool = False, rerun_every: int = 0, **fields: Any) -> AttackResult:
     """Run (or resume, or reopen when finished) the attack run in folder `out`, as `mjarl attack --out OUT`
@@ -116,6 +122,32 @@ def attack(follower: Any = None, *, out: str | Path, config: AttackConfig | None
     return attack_result(config, out, name, rows)
 
 
+# --- gate ----------------------------------------------------------------------------------------------
+
+
+@speaks_python
+def gate(follower: Any, cases: object = (), *, out: str | Path | None = None, trust: bool = False,
+         progress: bool = False, **fields: Any) -> GateResult:
+    """`mjarl gate` from Python: replay every case of `cases` (files or folders, as `--cases`) against
+    `follower` (a name or a follower object), then attack it for `episodes` (a `GateConfig` field, as are
+    adversary, worlds, episode_s, lead_speed_mps, friction, seed). Returns the `GateResult`: `passed`,
+    `exit_status` (0, 1 a collision, 4 the follower failed), `junit_xml()`. A follower that fails is an
+    error check of the result, not an exception; bad input raises a `MjarlError`. `out`: keep the attack's
+    run folder. `mjarl.api.pytest_plugin` runs the same checks as pytest tests."""
+    from mjarl.agents.followers import name_of, trust_named
+    from mjarl.agents.interface import FollowerFailed
+    from mjarl.testing.gate import follower_failed, run_gate
+
+    name = name_of(follower)
+    items = (cases,) if isinstance(cases, (str, Path)) else tuple(cases)  # type: ignore[arg-type]
+    try:
+        config = _config(GateConfig, None, {"follower": name, "cases": tuple(str(c) for c in items), **fields})
+        trust_named(name)
+        return run_gate(config, out=out, trust=trust, progress=progress)
+    except FollowerFailed as exc:  # before any check ran: one error check, as `mjarl gate` writes it
+        return GateResult(follower=name, checks=(follower_failed("load the follower", "mjarl.gate.load", 0.0, exc),))
+
+
 # --- replay --------------------------------------------------------------------------------------------
 
 
@@ -140,6 +172,7 @@ def _case_paths(cases: object) -> list[tuple[Path | None, Case]]:
                    f"{type(cases).__name__}")
 
 
+@speaks_python
 def replay(cases: object, follower: Any = None, *, trust: bool = False, trace: bool = False) -> tuple[CaseResult, ...]:
     """Re-simulate collision cases as `mjarl replay` does and return each as a `CaseResult` whose `replay`
     (a `mjarl.testing.cases.ReplayResult`) holds the verdict.
@@ -170,6 +203,7 @@ def replay(cases: object, follower: Any = None, *, trust: bool = False, trace: b
     return tuple(found)
 
 
+@speaks_python
 def minimize(case: object, objective: str = "peak-decel", *, budget: int | None = None, out: str | Path | None = None,
              follower: Any = None, trust: bool = False) -> MinimizeResult:
     """The mildest lead that still crashes `case`'s follower, at fault, as `mjarl minimize` searches for it
@@ -197,6 +231,7 @@ def minimize(case: object, objective: str = "peak-decel", *, budget: int | None 
 # --- analyze -------------------------------------------------------------------------------------------
 
 
+@speaks_python
 def analyze(target: object, out: str | Path | None = None, *, media: bool = True, progress: bool = False,
             trust: bool = False, jobs: int = 1, follower: Any = None) -> AnalysisResult:
     """Analyse every collision case under `target` (an `AttackResult`, or a run, campaign or case folder,
@@ -239,6 +274,7 @@ def _power_command(config: PowerConfig, out: Path) -> str:
     return shlex.join(words)
 
 
+@speaks_python
 def power(config: PowerConfig | None = None, *, out: str | Path, preset: str = "quick", progress: bool = False,
           jobs: int | None = None, ray_address: str | None = None, pack: int | None = None,
           **fields: Any) -> PowerResult:

@@ -187,20 +187,19 @@ class CaseRun:
     state that way). The case's own follower is evaluated in the case's batch geometry, if it has one
     (see the module docstring)."""
 
-    def __init__(self, case: Case, follower: object = None, trace: bool = False, trust: bool = False,
-                 api: bool = False) -> None:
+    def __init__(self, case: Case, follower: object = None, trace: bool = False, trust: bool = False) -> None:
         """The case's own follower runs only if it is built in or a file with the recorded SHA-256 that is
         on the user's trust list (`mjarl.agents.followers.check_recorded`), unless `trust`. `follower` is
         a name or a follower object (`mjarl.agents.followers.register_object`): the only way to replay
         the case of an object. The case's own file is loaded pinned to the SHA-256 that was checked, so a file
-        renamed over it meanwhile is refused, never run. `api`: refusals name `follower=` and `trust=True`."""
+        renamed over it meanwhile is refused, never run."""
         follower = None if follower is None else name_of(follower)
         named = follower is not None and file_of(follower) is None and not builtin(follower)
         self.own = follower is None or _is_own_file(case, follower)
         if follower is None:
             follower = _own_follower(case)
             if not trust:
-                follower = check_recorded(follower, case.follower_sha256, "the case", api=api)
+                follower = check_recorded(follower, case.follower_sha256, "the case")
         self.case = case
         self.spec = case.spec if follower == case.spec.follower else dataclasses.replace(case.spec, follower=follower)
         self.arena = Arena(self.spec, 1, seed=case.seed)
@@ -265,13 +264,12 @@ def _single_threaded_torch() -> None:
     torch.set_num_threads(1)
 
 
-def replay(case: Case, follower: object = None, trace: bool = False, trust: bool = False,
-           api: bool = False) -> ReplayResult:
+def replay(case: Case, follower: object = None, trace: bool = False, trust: bool = False) -> ReplayResult:
     """Re-simulate `case` in one world, with its own follower (see `CaseRun` for when it may run) or with
     `follower` (a name, or a follower object: the case's own if it is the one that recorded it), and
     give its verdict (`VERDICTS`). With `trace`, the result carries the episode's
-    trace (`mjarl.episodes.trace`). `api`: refusals speak Python (`follower=`, `trust=True`)."""
-    run = CaseRun(case, follower, trace=trace, trust=trust, api=api)
+    trace (`mjarl.episodes.trace`)."""
+    run = CaseRun(case, follower, trace=trace, trust=trust)
     name, _ = follower_identity(run.arena.driver)
     hit, impact = run.run_to_collision()
     found = verdict(case, hit, run.state, impact) if run.own else "diverged"

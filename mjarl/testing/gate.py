@@ -168,7 +168,7 @@ def case_files(items: tuple[str, ...] | list[str]) -> list[Path]:
     return found
 
 
-def _replay_check(path: Path, follower: str, trust: bool) -> Check:
+def replay_check(path: Path, follower: str, trust: bool) -> Check:
     from mjarl.testing.cases import Case, replay
 
     start = time.perf_counter()
@@ -238,7 +238,7 @@ def run_gate(config: GateConfig, out: str | Path | None = None, trust: bool = Fa
     attack it for `config.episodes` episodes (any collision fails the attack's check). `out`: the attack's
     run folder, kept with its cases (None: a temporary folder, removed). `trust`: as `replay`'s."""
     paths = case_files(config.cases)  # a missing corpus is refused before anything runs
-    checks = [_replay_check(p, config.follower, trust) for p in paths]
+    checks = [replay_check(p, config.follower, trust) for p in paths]
     if config.episodes:
         checks.append(_attack_check(config, Path(out) if out is not None else None, progress, should_stop))
     return GateResult(follower=config.follower, checks=tuple(checks))
