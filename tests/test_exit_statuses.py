@@ -254,3 +254,19 @@ def test_sigint_in_the_first_03_s_gives_one_line_and_130(delay_s, tmp_path):
     assert len(lines) == 1 and "stopped by SIGINT" in lines[0] and "Traceback" not in err, err[-2000:]
     assert json.loads(out)["exit_status"] == 130
 
+
+
+def test_the_readme_holds_one_exit_status_table_and_the_code_uses_its_numbers():
+    """The one table (README, "Exit statuses") and the constants the CLI exits with agree. Each row's
+    outcomes are tested here and where the command is: 1 and 3 of replay in tests/test_replay_verdicts.py,
+    1 of attack --fail-on-collision and of gate in tests/test_cli_ci.py."""
+    from mjarl.cli import app
+    from mjarl.testing.cases import EXIT_STATUS
+
+    readme = (TESTS.parent / "README.md").read_text()
+    assert readme.count("#### Exit statuses") == 1 and readme.count("| status | means | commands |") == 1
+    table = readme.split("| status | means | commands |")[1].split("\n\n")[0]
+    statuses = [row.split("|")[1].strip() for row in table.strip().splitlines()[1:]]
+    assert statuses == ["0", "1", "2", "3", "4", "128 + N"]
+    assert (app.BAD_INPUT, app.FOLLOWER_FAILED) == (2, 4)
+    assert EXIT_STATUS == {"bit-exact": 0, "diverged": 1, "reproduced": 3}

@@ -48,12 +48,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `mjarl` console script.
 
-    Exit status: 0 done; 2 bad input (`MjarlError`, one line); 1 a file could not be written (disk full,
-    read-only, quota: one line naming the file); `replay`: 1 a case diverged, 3 one was only reproduced
-    (`mjarl.testing.cases.EXIT_STATUS`); `analyze`: 1 a case diverged (not analysed); 128 + the signal's
-    number (130 for SIGINT, 143 for SIGTERM) for a run stopped cleanly, with the command that resumes it,
-    and for a signal at any other moment from the first instruction of `import mjarl` on, with one line
-    (`mjarl.interrupts`: never a traceback, and never lost where library code swallowed it)."""
+    Exit status (README, "Exit statuses", the one table): 0 done; 1 a collision (gate, attack
+    --fail-on-collision, replay with another follower) or a diverged case (replay, analyze); 2 bad input or
+    a refused folder (`MjarlError`, an unwritable folder, a name too long: one line); 3 replay: some cases
+    only reproduced (`mjarl.testing.cases.EXIT_STATUS`); 4 the follower under test failed
+    (`mjarl.agents.interface.FollowerFailed`); 128 + the signal's number (130 for SIGINT, 143 for SIGTERM)
+    for a run stopped cleanly, with the command that resumes it, and for a signal at any other moment from
+    the first line of `import mjarl` on, with one line (`mjarl.interrupts`: never a traceback, and never
+    lost where library code swallowed it). With --json every exit prints one JSON object."""
     from mjarl.cli import app
 
     return app.main(sys.argv[1:] if argv is None else list(argv), build_parser)
