@@ -61,10 +61,17 @@ def _torch() -> dict:
     return {"torch": torch.__version__, "aten_cpu_capability": capability}
 
 
-@functools.lru_cache(maxsize=1)
 def fingerprint() -> dict:
-    """This process's platform, as cases and run cards record it: JSON-ready, the same for every call
-    (computed once; the environment variables are read at the first call)."""
+    """This process's platform, as cases and run cards record it: JSON-ready. The machine and libraries are
+    computed once; the kernel-forcing environment variables are read at each call, as the work recorded
+    runs under them: a campaign worker sets OMP_NUM_THREADS=1 before its cells, and a cell's card said so
+    only where the worker had not read the environment earlier (resumed cells did, fresh ones did not)."""
+    return {**_static(), "env": {k: os.environ[k] for k in KERNEL_ENV if k in os.environ}}
+
+
+@functools.lru_cache(maxsize=1)
+def _static() -> dict:
+    """The part of `fingerprint` that cannot change within a process."""
     import mujoco
     import numpy as np
 
@@ -79,7 +86,6 @@ def fingerprint() -> dict:
         **_torch(),
         "mujoco": mujoco.__version__,
         "blas": _blas(),
-        "env": {k: os.environ[k] for k in KERNEL_ENV if k in os.environ},
         "byteorder": sys.byteorder,
     }
 

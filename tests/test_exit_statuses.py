@@ -270,3 +270,16 @@ def test_the_readme_holds_one_exit_status_table_and_the_code_uses_its_numbers():
     assert statuses == ["0", "1", "2", "3", "4", "128 + N"]
     assert (app.BAD_INPUT, app.FOLLOWER_FAILED) == (2, 4)
     assert EXIT_STATUS == {"bit-exact": 0, "diverged": 1, "reproduced": 3}
+
+
+def test_the_platform_records_the_environment_the_work_ran_under(monkeypatch):
+    """A campaign worker sets OMP_NUM_THREADS=1 before its cells: the platform block of every cell says so,
+    whether this process had computed its fingerprint before (resumed cells did) or not (fresh ones)."""
+    from mjarl import platform
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    before = platform.fingerprint()
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    after = platform.fingerprint()
+    assert "OMP_NUM_THREADS" not in before["env"] and after["env"]["OMP_NUM_THREADS"] == "1"
+    assert {k: v for k, v in before.items() if k != "env"} == {k: v for k, v in after.items() if k != "env"}
