@@ -152,7 +152,7 @@ def test_a_rerun_url_without_a_viewer_is_refused_before_simulating(capsys, monke
 def test_a_follower_raising_in_act_is_one_line_naming_it(tmp_path, capsys):
     out = tmp_path / "run"
     argv = ["attack", *SMALL, "--follower", "followers_for_tests:raiser", "--episodes", "4", "--out", str(out)]
-    assert main(argv) == 2
+    assert main(argv) == 4  # the follower under test failed: README, "Exit statuses"
     err = _err_line(capsys)
     assert "follower 'raiser' raised RuntimeError in act(): division by zero in my controller" in err
 
@@ -199,7 +199,7 @@ def test_a_full_disk_is_one_line_naming_the_file_and_the_run_resumes(tmp_path, c
 
     monkeypatch.setattr(RunOutputs, "append", append_then_fill_the_disk)
     out = tmp_path / "full"
-    assert main([*argv, "--out", str(out)]) == 1
+    assert main([*argv, "--out", str(out)]) == 2  # a folder that takes no more data: README, "Exit statuses"
     err = _err_line(capsys)
     assert f"cannot write {out / 'episodes.csv'}: No space left on device" in err
     assert "free space, then rerun mjarl attack" in err
@@ -217,7 +217,7 @@ def test_torch_failing_to_write_the_checkpoint_is_one_line_naming_it(tmp_path, c
 
     out = tmp_path / "run"
     monkeypatch.setattr(torch, "save", inline_container_error)
-    assert main(["attack", *SMALL, "--episodes", "2", "--checkpoint-every", "2", "--out", str(out)]) == 1
+    assert main(["attack", *SMALL, "--episodes", "2", "--checkpoint-every", "2", "--out", str(out)]) == 2
     err = _err_line(capsys)
     assert f"cannot write {out / 'checkpoint.pt'}: torch could not write it, is the disk full?" in err
     assert "PytorchStreamWriter failed writing file data/0" in err
@@ -347,7 +347,7 @@ def test_a_campaign_cell_whose_follower_raises_is_one_line_and_the_other_runs_st
     argv = ["campaign", "--followers", "followers_for_tests:raiser", "weak", "--lead-speeds", "17-30", "--seeds", "0",
             "--episodes", "400", "--adversaries", "random", "--worlds", "2", "--jobs", "2", "--no-report", "--quiet",
             "--out", str(out)]
-    assert main(argv) == 2
+    assert main(argv) == 4  # the follower under test failed: README, "Exit statuses"
     assert "follower 'raiser' raised RuntimeError in act()" in _err_line(capsys)
     weak = out / "weak" / "v17-30" / "random" / "seed0"
     if weak.exists():  # it had started: stopped long before its 400 episodes, with a checkpoint to resume from

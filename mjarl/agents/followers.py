@@ -279,6 +279,12 @@ naming it, never remembered across processes, but a case this process's own atta
 (`mjarl.replay(mjarl.attack(...))`) without naming it again."""
 
 
+def forget_named_code() -> None:
+    """Forget the `module:factory` names named so far (`_NAMED_CODE`): each `mjarl` command starts as its
+    own process would, also where tests call `mjarl.cli.main` in one process."""
+    _NAMED_CODE.clear()
+
+
 def trust_named(name: str) -> None:
     """The user named follower `name` (on the command line or in Python): if it is a follower file, trust
     its bytes from now on (`mjarl.agents.trust.add`), so that the cases it finds replay later without a

@@ -74,13 +74,14 @@ def _file_hashes(args: dict[str, object]) -> dict[str, str]:
 def _import_factory(name: str, module_name: str, attr: str) -> Callable[..., Any]:
     try:
         factory: object = importlib.import_module(module_name)
-        for part in attr.split("."):
-            factory = getattr(factory, part)
     except ImportError as exc:
         raise FollowerError(f"cannot import follower factory {name!r}: {exc}") from None
     except Exception as exc:  # the module's own code raised while it imported: the follower failed
         raise FollowerFailed(f"follower factory {name!r}: importing {module_name!r} raised {type(exc).__name__}: "
                              f"{_first_line(exc)}") from exc
+    try:
+        for part in attr.split("."):
+            factory = getattr(factory, part)
     except AttributeError:
         raise FollowerError(f"cannot import follower factory {name!r}: module {module_name!r} has no {attr!r}") \
             from None

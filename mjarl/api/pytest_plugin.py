@@ -44,7 +44,7 @@ class GateCase:
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """Register the marker, so that `--strict-markers` accepts it."""
+    """Register the marker, so that pytest's strict-markers option accepts it."""
     config.addinivalue_line("markers", f"{MARKER}(follower, cases, trust=False): replay collision cases against "
                             f"a follower, one test per case (the `{FIXTURE}` fixture)")
 

@@ -93,6 +93,9 @@ def run(argv: list[str], parser: argparse.ArgumentParser) -> int:
     parsed = _parse(argv, parser)
     if isinstance(parsed, int):
         return parsed
+    from mjarl.agents.followers import forget_named_code
+
+    forget_named_code()  # a command trusts only the code named on its own command line
     args = parsed
     args.argv = list(argv)  # for a command that records how it was run (`mjarl power`)
     from mjarl.agents.interface import FollowerFailed
