@@ -55,7 +55,7 @@ import numpy as np
 
 from mjarl.agents import formats, loaders, trust
 from mjarl.agents.controllers import FOLLOWERS
-from mjarl.agents.interface import FollowerError, has_interface, is_module, split_pin
+from mjarl.agents.interface import FollowerError, FollowerFailed, has_interface, is_module, split_pin
 from mjarl.agents.learned import TRAINED
 from mjarl.agents.zoo import ZOO
 from mjarl.sim.core import Observation
@@ -184,7 +184,7 @@ class RowInBatch:
                                for f in (field.name for field in dataclasses.fields(obs))})
         out = np.asarray(self.inner.act(batch))
         if out.ndim == 0 or out.shape[0] != self.worlds:
-            raise FollowerError(f"follower {self.name!r} returned shape {out.shape} for {self.worlds} worlds; "
+            raise FollowerFailed(f"follower {self.name!r} returned shape {out.shape} for {self.worlds} worlds; "
                                 f"expected ({self.worlds},) or ({self.worlds}, 1)")
         return out[self.row:self.row + 1]
 
@@ -231,8 +231,10 @@ class GuardedFollower:
         try:
             yield
         except Exception as exc:
+            if isinstance(exc, FollowerFailed):
+                raise
             detail = str(exc).splitlines()[0] if str(exc) else ""
-            raise FollowerError(f"follower {self.name!r} raised {type(exc).__name__} in act(): {detail}") from exc
+            raise FollowerFailed(f"follower {self.name!r} raised {type(exc).__name__} in act(): {detail}") from exc
 
     def check(self, obs: Observation, raw: object) -> np.ndarray:
         """`act`'s checks of the inner follower's reply `raw` to `obs` (`mjarl.agents.batched` asks the
@@ -240,7 +242,7 @@ class GuardedFollower:
         n = len(obs.gap_m)
         accel = np.asarray(raw, dtype=np.float64)
         if accel.shape not in ((n,), (n, 1)):
-            raise FollowerError(f"follower {self.name!r} returned shape {accel.shape} for {n} worlds; "
+            raise FollowerFailed(f"follower {self.name!r} returned shape {accel.shape} for {n} worlds; "
                                 f"expected ({n},) or ({n}, 1)")
         accel = accel.reshape(n).copy()
         bad = ~np.isfinite(accel)
@@ -271,12 +273,27 @@ def builtin(name: str) -> bool:
     return name in FOLLOWERS or name in TRAINED or name in ZOO
 
 
+_NAMED_CODE: set[str] = set()
+"""`package.module:factory` names (arguments included) the user named in this process: code is trusted by
+naming it, never remembered across processes, but a case this process's own attack found may replay here
+(`mjarl.replay(mjarl.attack(...))`) without naming it again."""
+
+
+def forget_named_code() -> None:
+    """Forget the `module:factory` names named so far (`_NAMED_CODE`): each `mjarl` command starts as its
+    own process would, also where tests call `mjarl.cli.main` in one process."""
+    _NAMED_CODE.clear()
+
+
 def trust_named(name: str) -> None:
     """The user named follower `name` (on the command line or in Python): if it is a follower file, trust
     its bytes from now on (`mjarl.agents.trust.add`), so that the cases it finds replay later without a
-    flag. Built-in names and `module:factory` need no entry; a missing file is refused where it is loaded,
-    and so is a file that does not match its `@<sha256>` pin (its bytes are not trusted either)."""
+    flag; a `module:factory` is trusted for the rest of this process only (`_NAMED_CODE`). Built-in names
+    need no entry; a missing file is refused where it is loaded, and so is a file that does not match its
+    `@<sha256>` pin (its bytes are not trusted either)."""
     path = file_of(name)
+    if path is None and not builtin(name) and not is_object(name) and ":" in name:
+        _NAMED_CODE.add(name)
     if path is None or not Path(path).is_file():
         return
     _, pin = split_pin(formats.split_args(name)[0])
@@ -288,42 +305,57 @@ def trust_named(name: str) -> None:
         warnings.warn(f"{exc}; its cases will need --trust-follower to replay", stacklevel=2)
 
 
-def check_recorded(name: str, recorded_sha256: str | None, where: str) -> None:
+def check_recorded(name: str, recorded_sha256: str | None, where: str) -> str:
     """Refuse to run a follower that a file (a case, a run's card) names, unless the user has chosen it:
     a built-in name, or a follower file whose bytes are on the user's trust list (`mjarl.agents.trust`).
     A SHA-256 recorded with the name (`recorded_sha256`, a `path@<sha256>` pin) must match the file too,
     but never suffices: anything else would let the file choose the code that runs (`module:factory`, a
-    planted TorchScript file)."""
+    planted TorchScript file). Returns the name to load it by: a file's pinned to the SHA-256 checked here
+    (`pinned`), so that the loader refuses any other bytes renamed over the path in between (trust is in
+    bytes, `mjarl.reading.read_verified`). The refusals name the command line's flags; the Python API
+    says them as its own arguments (`mjarl.api.messages`)."""
     if builtin(name):
-        return
+        return name
+    if name in _NAMED_CODE:
+        return name  # code the user named in this process: what a case of its own attack names
+    name_it, path_it, trust_it = "--follower NAME", "--follower PATH", "--trust-follower"
     if is_object(name):
         raise FollowerError(
             f"{where} names the Python object follower {name!r}: mjarl does not run code a file chooses. Pass "
-            "the object again (replay(case, follower=obj)), or name a follower with --follower NAME")
+            f"the object again (replay(case, follower=obj)), or name a follower with {name_it}")
     file = file_of(name)
     _, pin = split_pin(formats.split_args(name)[0])
     if file is None:
         raise FollowerError(
             f"{where} names the follower {name!r}, which is not built in: mjarl does not run code a file "
-            "chooses. Name a follower yourself (--follower NAME), or pass --trust-follower if you trust "
-            "where the file came from"
+            f"chooses. Name a follower yourself ({name_it}), or pass {trust_it} if you trust where the file "
+            "came from"
         )
     path = file
     if not Path(path).is_file():
         raise FollowerError(f"{where} names the follower {name!r}: file not found. Name the file where it is now "
-                            "with --follower PATH")
+                            f"with {path_it}")
     digest = file_sha256(path)
     for expected in (pin, recorded_sha256):
         if expected is not None and digest != expected:
             raise FollowerError(f"{where} names the follower file {path!r}, recorded with SHA-256 "
                                 f"{expected[:12]}..., but the file has {digest[:12]}...: it was replaced. Name a "
-                                "follower yourself with --follower PATH")
+                                f"follower yourself with {path_it}")
     if not trust.is_trusted(digest):
+        how = f"run `mjarl trust {path}` (or name it with --follower, or pass --trust-follower)"
         raise FollowerError(
             f"{where} names the follower file {path!r} (SHA-256 {digest[:12]}...), which you have not trusted: "
-            f"a hash a data file records proves nothing about who chose it. If you trust it, run `mjarl trust "
-            f"{path}` (or name it with --follower, or pass --trust-follower)"
+            f"a hash a data file records proves nothing about who chose it. If you trust it, {how}"
         )
+    return pinned(name, digest)
+
+
+def pinned(name: str, digest: str) -> str:
+    """Follower file name `name` (`path`, `path@<sha256>`, `path?inputs=...`) pinned to `digest`: its
+    loader reads the file once and refuses bytes with any other SHA-256."""
+    base, _ = formats.split_args(name)
+    path, _ = split_pin(base)
+    return f"{path}@{digest}{name[len(base):]}"
 
 
 def file_of(name: str) -> str | None:

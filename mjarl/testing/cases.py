@@ -191,14 +191,15 @@ class CaseRun:
         """The case's own follower runs only if it is built in or a file with the recorded SHA-256 that is
         on the user's trust list (`mjarl.agents.followers.check_recorded`), unless `trust`. `follower` is
         a name or a follower object (`mjarl.agents.followers.register_object`): the only way to replay
-        the case of an object."""
+        the case of an object. The case's own file is loaded pinned to the SHA-256 that was checked, so a file
+        renamed over it meanwhile is refused, never run."""
         follower = None if follower is None else name_of(follower)
         named = follower is not None and file_of(follower) is None and not builtin(follower)
         self.own = follower is None or _is_own_file(case, follower)
         if follower is None:
             follower = _own_follower(case)
             if not trust:
-                check_recorded(follower, case.follower_sha256, "the case")
+                follower = check_recorded(follower, case.follower_sha256, "the case")
         self.case = case
         self.spec = case.spec if follower == case.spec.follower else dataclasses.replace(case.spec, follower=follower)
         self.arena = Arena(self.spec, 1, seed=case.seed)
