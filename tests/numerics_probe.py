@@ -1,5 +1,5 @@
 """Run as a script by tests/test_machine_independence.py, under one setting of CPU kernel choices: prints
-one JSON object with the SHA-256 of mjarl's results (a short `paper` attack, a short `strong` attack, a
+one JSON object with the SHA-256 of mjarl's results (short `paper`, `a2c` and `strong` attacks, a
 drive of each shipped and zoo follower of the goldens) and of canaries (numpy's matmul and exp, a torch
 MLP, torch's normal sampler) that show the setting did reach other kernels."""
 
@@ -48,6 +48,8 @@ def canaries() -> dict:
 def main() -> None:
     results = {
         "paper_attack": attack_rows(follower="rl", episode_s=20.0, seed=3, physics="abs_40ms", episodes=8),
+        "a2c_attack": attack_rows(follower="rl", episode_s=20.0, seed=3, adversary="a2c", physics="abs_40ms",
+                                  episodes=16),
         "strong_attack": attack_rows(follower="acc_iso15622", episode_s=30.0, seed=3, adversary="strong",
                                      physics="abs_40ms", episodes=8),
         **{f"{f}_drive": sha(json.dumps(trajectory_hashes(f, seconds=60.0)).encode()) for f in TRAJECTORY_FOLLOWERS},

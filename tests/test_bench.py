@@ -59,7 +59,7 @@ def test_bench_grid_prints_both_configurations_and_their_ratio(capsys):
     first = _rows(out[headers[0] + 1:headers[1] - 1])
     assert list(first) == ["one learner per Batch, locking 5 ms", "2 packed, locking 5 ms", "2 packed, abs 40 ms"]
     users = _rows(out[headers[1] + 1:-2])
-    assert list(users) == [f"{method} + {follower}, {how}, abs 40 ms" for method in ("paper", "strong")
+    assert list(users) == [f"{method} + {follower}, {how}, abs 40 ms" for method in ("paper", "a2c", "strong")
                            for follower in ("rl", "TS MLP") for how in ("alone", "2 packed")]
     for numbers in (*first.values(), *users.values()):
         per_hour, steps_per_s, share, overhead, _ = numbers

@@ -16,7 +16,7 @@ def register(subparsers: common.Subparsers) -> None:
 
     p = subparsers.add_parser("campaign", help="the paper's grid of attack runs (resumable), then its report")
     common.add_preset(p, PRESETS, "quick", help="quick: minutes on 2 cores (default); paper: 2 followers x 4 "
-                      "ranges x 5 seeds x 2500")
+                      "ranges x 5 seeds x 2500; a2c: the paper's grid attacked by `a2c`")
     p.add_argument("--out", default="runs/campaign", help="campaign folder (default: runs/campaign)")
     p.add_argument("--episodes", type=int, help="override episodes per run")
     common.add_seeds(p)

@@ -209,8 +209,8 @@ def _rss_mib() -> float:
         return 0.0
 
 
-USER_METHODS = ("paper", "strong")
-"""The methods of `grid`'s second block: the paper's A2C and the default."""
+USER_METHODS = ("paper", "a2c", "strong")
+"""The methods of `grid`'s second block: the paper's A2C, the learned `a2c` and the default."""
 MLP_LABEL = "TS MLP"
 """`grid`'s name for its TorchScript follower (`_save_mlp_follower`): a user's model loaded by file path."""
 

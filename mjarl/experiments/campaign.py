@@ -112,6 +112,8 @@ class CampaignConfig:
 
 PRESETS = {
     "paper": CampaignConfig(),
+    # The paper's grid again, attacked by the paper's framework posed so that it learns (docs/a2c.md).
+    "a2c": CampaignConfig(adversaries=("a2c",)),
     # Minutes on 2 cores, the README's main job: what the benchmark is for. The paper's adversary and the
     # strong one side by side, against the shipped RL follower and a zoo follower with a human reaction
     # time, in the paper's widest range; 60 s episodes, so that 48 episodes are 0.8 simulated hours a run.

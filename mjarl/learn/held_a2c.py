@@ -167,6 +167,21 @@ def gae(
     return advantages
 
 
+def clip_grad_norm(grads: dict[str, np.ndarray], limit: float) -> None:
+    """`stacked.clip_grad_norm` with the squared norm summed in a fixed order (`exact.rows_sum`), so that
+    the scale, which feeds back into the weights, is the same bytes on every CPU."""
+    if limit <= 0:
+        return
+    count = next(iter(grads.values())).shape[0]
+    total = np.zeros(count)
+    for g in grads.values():
+        flat = (g * g).reshape(count, -1, 1)
+        total = total + exact.rows_sum(flat)[:, 0]
+    scale = np.minimum(limit / (np.sqrt(total) + 1e-6), 1.0)
+    for name, g in grads.items():
+        grads[name] = g * scale.reshape(-1, *([1] * (g.ndim - 1)))
+
+
 def normalised(advantages: np.ndarray) -> np.ndarray:
     """(T, L, N) advantages scaled to mean 0, std 1 per learner, with fixed-order sums."""
     steps, count, n = advantages.shape
@@ -352,14 +367,14 @@ class HeldA2C:
         error = values - returns
         dvalue = (2.0 * error / rows).transpose(1, 0, 2).reshape(count, rows)
         grads = stacked.Critic.backward(self.critic, cache, dvalue)
-        stacked.clip_grad_norm(grads, cfg.max_grad_norm)
+        clip_grad_norm(grads, cfg.max_grad_norm)
         self.critic_opt.step(self.critic, grads, active)
 
         policy_adv = normalised(advantages) if cfg.normalise_advantages else advantages
         loss, dmu, dvar = policy_loss_grads(seq["x"], seq["mu"], seq["var"], policy_adv, cfg.entropy_coef)
         dvar = np.where(seq["var"] < cap[None, :, None], dvar, 0.0)  # the cap passes no gradient
         grads = stacked.Actor.backward(self.actor, stacked.Actor.join(caches), dmu, dvar)
-        stacked.clip_grad_norm(grads, cfg.max_grad_norm)
+        clip_grad_norm(grads, cfg.max_grad_norm)
         self.actor_opt.step(self.actor, grads, active)
         entropy = gaussian_entropy(seq["var"])
         return [
