@@ -19,6 +19,7 @@ def register(subparsers: common.Subparsers) -> None:
                       "ranges x 5 seeds x 2500; a2c: the paper's grid attacked by `a2c`")
     p.add_argument("--out", default="runs/campaign", help="campaign folder (default: runs/campaign)")
     p.add_argument("--episodes", type=int, help="override episodes per run")
+    p.add_argument("--episode-seconds", type=float, help="override the episode length, s")
     common.add_seeds(p)
     common.add_followers(p)
     common.add_lead_speeds(p, "17-30")
@@ -71,7 +72,8 @@ def _config(args: argparse.Namespace) -> CampaignConfig:
 
     speeds = common.speed_ranges(args.lead_speeds)
     settings = common.method_set(args.method_set) or None
-    overrides = {k: v for k, v in (("episodes", args.episodes), ("seeds", args.seeds), ("followers", args.followers),
+    overrides = {k: v for k, v in (("episodes", args.episodes), ("episode_s", args.episode_seconds),
+                                   ("seeds", args.seeds), ("followers", args.followers),
                                    ("lead_speeds_mps", speeds), ("actor_lr", args.actor_lr),
                                    ("adversaries", args.adversaries), ("physics", args.physics),
                                    ("worlds", args.worlds), ("settings", settings)) if v is not None}
