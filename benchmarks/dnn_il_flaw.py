@@ -28,7 +28,10 @@ Printed: the validation error (MSE and RMSE, overall and where the driver brakes
 demonstrator's law, among them the flaw (t_h = 3 s while closing at 8 m/s: the law still accelerates).
 
 `--smoke` trains a tiny one (2 simulated minutes per world of 16 worlds, 2 epochs) in seconds, into a
-temporary folder unless `--out`. Seeded: the same seed gives the same file on the same machine.
+temporary folder unless `--out`. Seeded: the same seed gives the same weights on the same machine
+(`weights_sha256` in the card, `mjarl.agents.formats.module_sha256`); the file's own bytes (`sha256`)
+may differ from save to save (measured: torch.jit.save wrote a random serialization id, and once its
+mangled code differed), so pin a follower file by the hash of the file you checked.
 """
 
 from __future__ import annotations
@@ -138,6 +141,7 @@ def main(argv: list[str] | None = None) -> None:  # noqa: PLR0915 (the recipe re
 
     from mjarl import files
     from mjarl.agents import followers
+    from mjarl.agents.formats import module_sha256
 
     torch.set_num_threads(1)
     out = args.out or (Path(tempfile.mkdtemp(prefix="dnn_il_flaw_")) / "policy.pt" if args.smoke
@@ -220,7 +224,7 @@ def main(argv: list[str] | None = None) -> None:  # noqa: PLR0915 (the recipe re
         "output_range_mps2": [float(y.min()), float(y.max())],
         "probes": [{"input": q, "what": w, "law": float(a), "net": float(b)}
                    for (q, w), a, b in zip(PROBES, law, direct, strict=True)],
-        "sha256": sha, "demo_s": round(t_demo, 1), "fit_s": round(t_fit, 1),
+        "sha256": sha, "weights_sha256": module_sha256(net), "demo_s": round(t_demo, 1), "fit_s": round(t_fit, 1),
     }
     files.atomic_write_text(out.with_suffix(".json"), json.dumps(card, indent=1) + "\n")
     print(f"validation: MSE {mse:.5f} (RMSE {np.sqrt(mse):.4f} m/s^2); where the driver brakes (< -0.5 m/s^2, "
@@ -228,7 +232,8 @@ def main(argv: list[str] | None = None) -> None:  # noqa: PLR0915 (the recipe re
     print("probes [v_f, a_f, v_rel, t_h]: law -> net, m/s^2")
     for (q, what), a, b in zip(PROBES, law, direct, strict=True):
         print(f"  {q}: {a:+.3f} -> {b:+.3f}   ({what})")
-    print(f"written: {out} (sha256 {sha[:16]}...), {out.with_suffix('.json')}; it loads as a follower: "
+    print(f"written: {out} (sha256 {sha[:16]}..., weights {card['weights_sha256'][:16]}...), "
+          f"{out.with_suffix('.json')}; it loads as a follower: "
           f"mjarl attack --follower {out} ...")
 
 
