@@ -30,11 +30,11 @@ finally:
     _interrupts.release_unless_cli()  # a library's caller gets a signal that came meanwhile, once imported
 
 
-_API = ("attack", "replay", "analyze", "power", "minimize", "api")
+_API = ("attack", "replay", "analyze", "power", "minimize", "rate", "api")
 
 
 def __getattr__(name: str) -> object:
-    """`mjarl.attack`, `mjarl.replay`, `mjarl.analyze`, `mjarl.power`, `mjarl.minimize` (and `mjarl.api`):
+    """`mjarl.attack`, `mjarl.replay`, `mjarl.analyze`, `mjarl.power`, `mjarl.minimize`, `mjarl.rate` (and `mjarl.api`):
     the Python API, imported on first use so that `import mjarl` stays as light as before."""
     if name in _API:
         import importlib

@@ -194,3 +194,14 @@ class DelayedBraker:
 
 def delayed_braker(delay_s=1.5, brake_mps2=3.0):
     return DelayedBraker(delay_s, brake_mps2)
+
+
+def rare_crasher():
+    """The rate validation's follower (docs/rates.md): the weak headway law without an emergency brake,
+    braking at most 1 m/s^2, so a naturalistic lead's longer hard brakes (a few per thousand minutes) make
+    it collide: rare enough for importance sampling to matter, common enough for plain Monte Carlo to
+    count."""
+    from mjarl.agents.controllers import ReferenceFollower
+
+    return ReferenceFollower(gap_gain_per_s2=0.05, speed_gain_per_s=0.3, emergency_brake=False, max_brake_mps2=1.0,
+                             name="rare_crasher")

@@ -67,6 +67,7 @@ __all__ = [
     "attack",
     "minimize",
     "power",
+    "rate",
     "replay",
 ]
 
@@ -192,6 +193,28 @@ def minimize(case: object, objective: str = "peak-decel", *, budget: int | None 
     if out is not None:
         minimize_lib.write(result, out)
     return result
+
+
+# --- rate ----------------------------------------------------------------------------------------------
+
+
+def rate(follower: Any = None, *, out: str | Path | None = None, config: Any = None, progress: bool = False,
+         **fields: Any) -> Any:
+    """Collisions per hour and per 10^6 km of `follower` behind a naturalistic lead, as `mjarl rate`
+    estimates them (`mjarl.testing.rates`): returns a `mjarl.testing.rate_run.RateResult` (`mc` and
+    `importance`, each with its estimate, 95 % intervals and effective sample size). `fields` replace
+    those of `config` (a `RateConfig`, default its defaults), e.g. `episodes=4096, estimator="is"`; `out`
+    checkpoints it there (a folder that resumes)."""
+    from mjarl.testing import rate_run
+    from mjarl.testing.rates import RateConfig
+
+    if follower is not None:
+        fields["follower"] = follower
+        if isinstance(follower, str):
+            from mjarl.agents.followers import trust_named
+
+            trust_named(follower)  # named by the caller, as the command's FOLLOWER is
+    return rate_run.run(_config(RateConfig, config, fields), out=out, progress=progress)
 
 
 # --- analyze -------------------------------------------------------------------------------------------

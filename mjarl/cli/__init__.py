@@ -16,6 +16,7 @@ from mjarl.cli import (
     gate,
     minimize,
     power,
+    rate,
     replay,
     report,
     search,
@@ -30,7 +31,7 @@ from mjarl.version import __version__
 __all__ = ["COMMANDS", "RESUMABLE", "build_parser", "flags_of", "main"]
 
 COMMANDS = (tasks, drive, drive_test, train_follower, attack, gate, adversaries, zoo, search, replay, trust,
-            analyze, minimize, campaign, power, report, bench)
+            analyze, minimize, rate, campaign, power, report, bench)
 """The subcommands' modules, in the order `mjarl --help` lists them: each has `register(subparsers)`,
 which adds its parser (with `func` set to its `run(args) -> exit status`)."""
 

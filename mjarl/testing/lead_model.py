@@ -1,0 +1,152 @@
+"""The naturalistic lead model of `mjarl.testing.plausibility` as a family: its parameters in one frozen
+dataclass, batched sampling and an exact, batched log-likelihood, so that importance sampling can draw
+leads from a tilted member of the family and weigh each by the exact likelihood ratio.
+
+`LeadModel()` is the nominal model: its defaults are plausibility's constants, and `log_likelihood`
+equals `plausibility.lead_log_likelihood` for it (tests/test_rates.py). A proposal's lead part is
+another `LeadModel` (harder, longer, more frequent hard braking; `mjarl.testing.rates` mixes it with the
+nominal model). `fit_hard_braking` tilts the hard-braking regime and the ordinary regime's spread; the
+time constants and the manoeuvre interval stay nominal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from mjarl.errors import ConfigError
+from mjarl.testing import plausibility as nominal
+
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+def _log_normal(x: np.ndarray, mean: np.ndarray | float, sd: float) -> np.ndarray:
+    """log N(x; mean, sd^2), elementwise."""
+    z = (x - mean) / sd
+    return -0.5 * z * z - math.log(sd) - 0.5 * _LOG_2PI
+
+
+@dataclasses.dataclass(frozen=True)
+class LeadModel:
+    """One member of the two-regime switching autoregressive family (see plausibility's docstring)."""
+
+    ordinary_sd_mps2: float = nominal.ORDINARY_ACCEL_SD_MPS2
+    """Stationary standard deviation of the ordinary regime, m/s^2."""
+    ordinary_time_constant_s: float = nominal.ORDINARY_TIME_CONSTANT_S
+    """Correlation time of the ordinary regime, s."""
+    manoeuvre_interval_s: float = nominal.MANOEUVRE_INTERVAL_S
+    """Mean time between fresh picks of the acceleration, s."""
+    hard_braking_rate_per_h: float = nominal.HARD_BRAKING_RATE_PER_H
+    """Hard-braking events per hour of driving."""
+    hard_braking_duration_s: float = nominal.HARD_BRAKING_DURATION_S
+    """Mean duration of a hard-braking event, s."""
+    hard_braking_mean_mps2: float = nominal.HARD_BRAKING_MEAN_MPS2
+    """Mean deceleration of a hard-braking event, m/s^2 (negative)."""
+    hard_braking_sd_mps2: float = nominal.HARD_BRAKING_SD_MPS2
+    """Standard deviation of a hard-braking event's level, m/s^2."""
+    hard_braking_time_constant_s: float = nominal.HARD_BRAKING_TIME_CONSTANT_S
+    """Correlation time while braking hard, s."""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            ok = isinstance(value, (int, float)) and math.isfinite(value)
+            if not ok or (f.name != "hard_braking_mean_mps2" and value <= 0):
+                raise ConfigError(f"LeadModel.{f.name} must be a finite {'number' if f.name == 'hard_braking_mean_mps2' else 'positive number'}, got {value!r}")
+
+    def terms(self, dt_s: float) -> dict:
+        """Per-step probabilities and coefficients at control step `dt_s` (as plausibility's)."""
+        enter = min(self.hard_braking_rate_per_h / 3600.0 * dt_s, 0.5)
+        leave = min(dt_s / self.hard_braking_duration_s, 0.5)
+        phi_o = math.exp(-dt_s / self.ordinary_time_constant_s)
+        phi_b = math.exp(-dt_s / self.hard_braking_time_constant_s)
+        return {
+            "enter": enter, "leave": leave, "jump": min(dt_s / self.manoeuvre_interval_s, 0.5),
+            "log_trans": np.log(np.array([[1.0 - enter, enter], [leave, 1.0 - leave]])),
+            "init_b": enter / (leave + enter),
+            "phi": (phi_o, phi_b), "mean": (0.0, self.hard_braking_mean_mps2),
+            "sd": (self.ordinary_sd_mps2, self.hard_braking_sd_mps2),
+            "innov": (self.ordinary_sd_mps2 * math.sqrt(1.0 - phi_o**2),
+                      self.hard_braking_sd_mps2 * math.sqrt(1.0 - phi_b**2)),
+        }
+
+    def log_likelihood(self, accel_mps2: np.ndarray, dt_s: float) -> np.ndarray:
+        """Log-likelihood of each row of `accel_mps2` (episodes x steps, m/s^2), shape (episodes,): the
+        forward algorithm over the hidden regimes, in log space, all rows at once."""
+        a = np.atleast_2d(np.asarray(accel_mps2, dtype=np.float64))
+        m = self.terms(dt_s)
+        (phi_o, phi_b), (_, mu_b), (sd_o, sd_b) = m["phi"], m["mean"], m["sd"]
+        log_jump, log_stay = math.log(m["jump"]), math.log1p(-m["jump"])
+        prev, cur = a[:, :-1], a[:, 1:]
+        fresh_o, fresh_b = _log_normal(cur, 0.0, sd_o), _log_normal(cur, mu_b, sd_b)
+        keep_o = np.logaddexp(log_stay + _log_normal(cur, phi_o * prev, m["innov"][0]), log_jump + fresh_o)
+        keep_b = np.logaddexp(log_stay + _log_normal(cur, mu_b + phi_b * (prev - mu_b), m["innov"][1]),
+                              log_jump + fresh_b)
+        lt = m["log_trans"]
+        alpha = np.stack([math.log1p(-m["init_b"]) + _log_normal(a[:, 0], 0.0, sd_o),
+                          math.log(m["init_b"]) + _log_normal(a[:, 0], mu_b, sd_b)], axis=-1)
+        for t in range(cur.shape[1]):
+            to_o = np.logaddexp(alpha[:, 0] + lt[0, 0] + keep_o[:, t], alpha[:, 1] + lt[1, 0] + fresh_o[:, t])
+            to_b = np.logaddexp(alpha[:, 0] + lt[0, 1] + fresh_b[:, t], alpha[:, 1] + lt[1, 1] + keep_b[:, t])
+            alpha = np.stack([to_o, to_b], axis=-1)
+        return np.logaddexp(alpha[:, 0], alpha[:, 1])
+
+    def sample(self, episodes: int, steps: int, dt_s: float, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
+        """`episodes` x `steps` lead accelerations, m/s^2, drawn from the model, and the complete-data
+        statistics of each row (hard-braking entries, exits, steps in each regime, entry levels), which
+        `fit_hard_braking` refits the hard-braking regime from."""
+        m = self.terms(dt_s)
+        means, sds = np.array(m["mean"]), np.array(m["sd"])
+        phis, innovs = np.array(m["phi"]), np.array(m["innov"])
+        regime = (rng.random(episodes) < m["init_b"]).astype(np.int64)
+        a = np.empty((episodes, steps))
+        a[:, 0] = rng.normal(means[regime], sds[regime])
+        keys = ("entries", "exits", "o_steps", "b_steps", "level", "level_sq", "o_draws", "o_scaled_sq")
+        stats = {k: np.zeros(episodes) for k in keys}
+        for t in range(1, steps):
+            u, v, z = rng.random(episodes), rng.random(episodes), rng.standard_normal(episodes)
+            new = np.where(regime == 0, u < m["enter"], u >= m["leave"]).astype(np.int64)
+            fresh = (new != regime) | (v < m["jump"])
+            entered = (new == 1) & (regime == 0)
+            stats["o_steps"] += regime == 0
+            stats["b_steps"] += regime == 1
+            stats["entries"] += entered
+            stats["exits"] += (new == 0) & (regime == 1)
+            ar = means[new] + phis[new] * (a[:, t - 1] - means[new]) + innovs[new] * z
+            a[:, t] = np.where(fresh, means[new] + sds[new] * z, ar)
+            stats["level"] += np.where(entered, a[:, t], 0.0)
+            stats["level_sq"] += np.where(entered, a[:, t] ** 2, 0.0)
+            # every ordinary draw is sd_O times a standard normal (a fresh pick; an autoregressive step
+            # scaled by sqrt(1 - phi^2)): what the ordinary spread is refitted from
+            stats["o_draws"] += new == 0
+            stats["o_scaled_sq"] += np.where(new == 0, (sds[0] * z) ** 2, 0.0)
+            regime = new
+        return a, stats
+
+
+def fit_hard_braking(base: LeadModel, stats: dict, weights: np.ndarray, dt_s: float,
+                     min_duration_s: float = 0.5) -> LeadModel:
+    """The cross-entropy update (Rubinstein's): `base` with its hard-braking rate, duration and level
+    refitted by weighted maximum likelihood of the complete data (the sampled regimes) of the episodes
+    with `weights` (elite indicator times likelihood ratio). Without a weighted entry, `base` is kept."""
+    w = np.asarray(weights, dtype=np.float64)
+    entries, exits = float(w @ stats["entries"]), float(w @ stats["exits"])
+    if entries <= 0 or not np.isfinite(entries):
+        return base
+    enter = entries / max(float(w @ stats["o_steps"]), 1.0)
+    leave = exits / max(float(w @ stats["b_steps"]), 1.0)
+    mean = float(w @ stats["level"]) / entries
+    var = float(w @ stats["level_sq"]) / entries - mean**2
+    duration = dt_s / leave if leave > 0 else 30.0
+    o_draws = float(w @ stats["o_draws"])
+    ordinary_sd = math.sqrt(float(w @ stats["o_scaled_sq"]) / o_draws) if o_draws > 0 else base.ordinary_sd_mps2
+    return dataclasses.replace(
+        base,
+        ordinary_sd_mps2=float(np.clip(ordinary_sd, 0.1, 3.0)),
+        hard_braking_rate_per_h=float(min(enter / dt_s * 3600.0, 0.25 * 3600.0 / dt_s)),
+        hard_braking_duration_s=float(np.clip(duration, min_duration_s, 30.0)),
+        hard_braking_mean_mps2=mean,
+        hard_braking_sd_mps2=float(max(math.sqrt(max(var, 0.0)), 0.3)),
+    )

@@ -1,0 +1,214 @@
+"""`mjarl rate`'s job: the proposal's fit, the Monte Carlo and importance-sampling episodes in chunks, a
+checkpoint after every chunk (a killed estimate resumes to the same numbers), and the rates.
+
+A folder holds `rate.json` (the config, claimed as a run card: another estimate is refused), `fit_K.json`
+(the proposal after fit iteration K) and `chunks/PHASE_INDEX.npz` (the per-episode outcomes of one chunk).
+Every chunk draws from its own generator (`rates.chunk_rng`), so the numbers do not depend on where the
+estimate was stopped. More `episodes` with the same folder extend it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from mjarl import files
+from mjarl.episodes.arena import Arena
+from mjarl.sim.spec import TaskSpec
+from mjarl.testing import rate_estimates as est
+from mjarl.testing import rates
+from mjarl.version import __version__
+
+FORMAT = "mjarl-rate/1"
+"""rate.json's format."""
+KEYS = ("collided", "seconds", "metres", "min_headway_s", "impact_speed_mps", "score", "log_weight",
+        "friction_index")
+"""What a chunk file holds per episode."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Rate:
+    """A collision rate from one estimator."""
+
+    estimate: est.Estimate
+    """The collision probability per episode behind it."""
+    per_hour: float
+    """Collisions per hour of driving."""
+    per_hour_ci95: tuple[float, float]
+    """Its 95 % interval (the probability's, over the mean hours driven per episode)."""
+    per_million_km: float
+    """Collisions per 10^6 km driven by the follower."""
+    per_million_km_ci95: tuple[float, float]
+    """Its 95 % interval (likewise)."""
+    hours: float
+    """Nominal hours the episodes stand for (episodes x mean hours driven per episode)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RateResult:
+    """What `mjarl rate` found."""
+
+    config: rates.RateConfig
+    """The estimate's config."""
+    mc: Rate | None
+    """Plain Monte Carlo (None if not asked)."""
+    importance: Rate | None
+    """Importance sampling (None if not asked)."""
+    proposal: rates.Proposal | None
+    """The fitted proposal importance sampling drew from."""
+    fit_levels: tuple[float, ...]
+    """The cross-entropy levels (danger score of the elite) per fit iteration."""
+
+    def to_json(self) -> dict:
+        """Plain JSON (`--json`, rate.json's `result`)."""
+        def one(r: Rate | None) -> dict | None:
+            if r is None:
+                return None
+            e = dataclasses.asdict(r.estimate)
+            return {**e, "per_hour": r.per_hour, "per_hour_ci95": list(r.per_hour_ci95),
+                    "per_million_km": r.per_million_km, "per_million_km_ci95": list(r.per_million_km_ci95),
+                    "hours": r.hours, "episodes_for_10pct": r.estimate.episodes_for(0.1)}
+
+        both = self.mc is not None and self.importance is not None
+        return {"follower": self.config.follower, "lead_speed_mps": list(self.config.lead_speed_mps),
+                "episode_s": self.config.episode_s, "mc": one(self.mc), "is": one(self.importance),
+                "intervals_overlap": est.overlap(self.mc.per_hour_ci95, self.importance.per_hour_ci95) if both
+                else None,
+                "proposal": self.proposal.to_json() if self.proposal else None, "fit_levels": list(self.fit_levels)}
+
+
+def _rate(e: est.Estimate, w: np.ndarray, chunks: dict) -> Rate:
+    """Per hour and per 10^6 km: the probability over the nominal mean exposure per episode (weighted)."""
+    hours = float(np.mean(w * chunks["seconds"])) / 3600.0
+    km = float(np.mean(w * chunks["metres"])) / 1000.0
+    lo, hi = e.ci95
+    return Rate(e, e.p / hours, (lo / hours, hi / hours), e.p / km * 1e6, (lo / km * 1e6, hi / km * 1e6),
+                e.episodes * hours)
+
+
+def card(config: rates.RateConfig) -> dict:
+    """rate.json's comparable part: what decides the numbers (`episodes` may grow)."""
+    c = dataclasses.asdict(config)
+    return {"format": FORMAT, "mjarl": __version__, **json.loads(json.dumps(c))}
+
+
+class _Chunks:
+    """The chunk files of one folder (or none, in memory)."""
+
+    def __init__(self, out: Path | None) -> None:
+        self.out = out
+        if out is not None:
+            (out / "chunks").mkdir(exist_ok=True)
+
+    def load(self, phase: str, index: int, n: int) -> dict | None:
+        """A chunk written earlier with `n` episodes, or None."""
+        if self.out is None:
+            return None
+        path = self.out / "chunks" / f"{phase}_{index:05d}.npz"
+        if not path.exists():
+            return None
+        with np.load(path) as z:
+            data = {k: z[k] for k in KEYS}
+        return data if len(data["collided"]) == n else None
+
+    def save(self, phase: str, index: int, data: dict) -> None:
+        if self.out is not None:
+            with files.atomic_open(self.out / "chunks" / f"{phase}_{index:05d}.npz", "wb", within=self.out) as f:
+                np.savez(f, **{k: np.asarray(data[k]) for k in KEYS})
+
+
+class _Arenas:
+    """One arena per chunk size (the last chunk may be smaller)."""
+
+    def __init__(self, spec: TaskSpec, seed: int) -> None:
+        self.spec, self.seed, self.by_size = spec, seed, {}
+
+    def get(self, n: int) -> Arena:
+        if n not in self.by_size:
+            self.by_size[n] = Arena(self.spec, n, seed=self.seed)
+        return self.by_size[n]
+
+
+def _episodes(config: rates.RateConfig, spec: TaskSpec, phase: int, name: str, proposal: rates.Proposal | None,
+              arenas: _Arenas, chunks: _Chunks, bar: object) -> dict:
+    """All chunks of one estimator, each loaded if written before, else simulated and saved."""
+    parts = []
+    for i, n in enumerate(rates.chunk_sizes(config.episodes, config.worlds)):
+        data = chunks.load(name, i, n)
+        if data is None:
+            draws = rates.draw(config, spec, n, rates.chunk_rng(config.seed, phase, i), proposal)
+            data = {**rates.simulate(arenas.get(n), draws), "log_weight": draws.log_weight,
+                    "friction_index": draws.friction_index}
+            chunks.save(name, i, data)
+        parts.append(data)
+        bar.update(n)  # type: ignore[attr-defined]
+    return {k: np.concatenate([p[k] for p in parts]) for k in KEYS}
+
+
+def _fit(config: rates.RateConfig, spec: TaskSpec, arenas: _Arenas, out: Path | None, bar: object) -> tuple:
+    """The cross-entropy fit of the proposal (each iteration's result saved, so a resume skips it)."""
+    proposal, levels = rates.initial_proposal(config, spec), []
+    for k in range(config.fit_iterations):
+        path = out / f"fit_{k}.json" if out else None
+        if path is not None and path.exists():
+            saved = json.loads(path.read_text())
+            proposal, gamma = rates.Proposal.from_json(saved["proposal"]), saved["level"]
+        else:
+            sample = []
+            for i, n in enumerate(rates.chunk_sizes(config.fit_episodes, config.worlds)):
+                draws = rates.draw(config, spec, n, rates.chunk_rng(config.seed, 2 + k, i), proposal)
+                sample.append((draws, rates.simulate(arenas.get(n), draws)))
+                bar.update(n)  # type: ignore[attr-defined]
+            draws = rates.Draws(np.concatenate([d.friction_index for d, _ in sample]), None,  # type: ignore[arg-type]
+                                np.zeros((0, 0)), {key: np.concatenate([d.stats[key] for d, _ in sample])
+                                                   for key in sample[0][0].stats},
+                                np.concatenate([d.log_weight for d, _ in sample]))
+            outcome = {"score": np.concatenate([o["score"] for _, o in sample])}
+            proposal, gamma = rates.refit(config, proposal, draws, outcome, spec)
+            if path is not None:
+                files.atomic_write_text(path, json.dumps({"proposal": proposal.to_json(), "level": gamma}), within=out)
+        levels.append(gamma)
+    return proposal, tuple(levels)
+
+
+def run(config: rates.RateConfig, out: str | Path | None = None, progress: bool = False) -> RateResult:
+    """Estimate the follower's collision rate (see `mjarl.testing.rates`); with `out`, checkpointed there."""
+    import torch
+    from tqdm import tqdm
+
+    torch.set_num_threads(1)  # one thread, as attack runs: a user model's kernels stay the same ones
+    folder = files.claim(out, card(config), name="rate.json", growable=("episodes",)) if out else None
+    spec = config.spec()
+    arenas, chunks = _Arenas(spec, config.seed), _Chunks(folder)
+    want_mc, want_is = config.estimator in ("mc", "both"), config.estimator in ("is", "both")
+    total = config.episodes * (want_mc + want_is) + (config.fit_episodes * config.fit_iterations if want_is else 0)
+    mc = importance = proposal = None
+    levels: tuple[float, ...] = ()
+    with tqdm(total=total, desc=f"rate {config.follower}", unit="ep", disable=not progress) as bar:
+        if want_mc:
+            data = _episodes(config, spec, 0, "mc", None, arenas, chunks, bar)
+            mc = _rate(est.monte_carlo(data["collided"]), np.ones(len(data["collided"])), data)
+        if want_is:
+            proposal, levels = _fit(config, spec, arenas, folder, bar)
+            bar.total = bar.n + config.episodes
+            data = _episodes(config, spec, 1, "is", proposal, arenas, chunks, bar)
+            fit_cost = config.fit_episodes * len(levels)
+            e = est.importance_sampling(data["collided"], data["log_weight"], fit_cost, 1 / config.defensive_share)
+            importance = _rate(e, np.exp(data["log_weight"]), data)
+    result = RateResult(config, mc, importance, proposal, levels)
+    if folder is not None:
+        files.atomic_write_text(folder / "result.json", json.dumps(result.to_json(), indent=1, default=_plain) + "\n",
+                                within=folder)
+    return result
+
+
+def _plain(x: object) -> object:
+    """JSON for what json does not write: inf and nan as null, numpy scalars as numbers."""
+    if isinstance(x, (np.floating, np.integer)):
+        v = x.item()
+        return None if isinstance(v, float) and not math.isfinite(v) else v
+    raise TypeError(f"not JSON: {type(x).__name__}")

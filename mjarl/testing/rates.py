@@ -1,0 +1,270 @@
+"""How often a follower collides on a real road: collisions per hour and per 10^6 km behind a lead drawn
+from the naturalistic model of `mjarl.testing.plausibility` (docs/rates.md).
+
+An episode draws the road's friction from the given distribution, both cars' start speed uniformly in the
+lead's speed range at the task's start headway, and the lead's commands, one per control step, from the
+lead model; the lead executes them through the task's limits (as any lead does) and the follower under
+test drives. Episodes restart after a collision, so by the renewal-reward theorem the long-run rate is
+E[collisions per episode] / E[time driven per episode] (and per distance likewise).
+
+- **Plain Monte Carlo** (`mc`) draws everything from the nominal model.
+- **Importance sampling** (`is`) draws from a proposal q = alpha nominal + (1 - alpha) tilted: a defensive
+  mixture (Hesterberg 1995), so that every weight p / q is at most 1 / alpha. The tilted component is a
+  `LeadModel` with more, longer and harder hard-braking events and a tilted friction distribution. It starts
+  from what the adversaries found (the hard braking of a run's cases, `proposal_from_cases`) or from a
+  documented default, and is refined by the multi-level cross-entropy method (Rubinstein 1999) on the
+  episodes' danger score (least headway, a collision below any). Each episode's weight is the exact ratio
+  of the nominal to the proposal density of its friction and lead commands (`LeadModel.log_likelihood`:
+  the forward algorithm over the hidden regimes; the start is drawn alike by both).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from mjarl.episodes.arena import Arena
+from mjarl.errors import ConfigError
+from mjarl.sim import tasks
+from mjarl.sim.core import MAX_WORLDS, EpisodeStart
+from mjarl.sim.spec import TaskSpec
+from mjarl.testing.lead_model import LeadModel, fit_hard_braking
+from mjarl.testing.methods.danger import episode_score
+from mjarl.testing.plausibility import HARD_BRAKING_MPS2
+
+DEFAULT_TILT = LeadModel(hard_braking_rate_per_h=60.0, hard_braking_duration_s=4.0, hard_braking_mean_mps2=-6.0)
+"""The tilted lead of the proposal when no cases are given: one hard brake a minute, 4 s long on average,
+around -6 m/s^2 (the task's limit, where the adversaries' crashing manoeuvres brake)."""
+SMOOTHING = 0.5
+"""Share of a cross-entropy step's fit in the next proposal (the rest stays as it was)."""
+FRICTION_BANDWIDTH = 0.05
+"""Width of the Gaussian kernel that spreads the elite's friction over neighbouring values."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RateConfig:
+    """One rate estimate."""
+
+    follower: str = "reaction_delay"
+    """Follower under test (see mjarl.agents.followers.load)."""
+    lead_speed_mps: tuple[float, float] = (12.0, 35.0)
+    """The lead's speed range, m/s (the task's limits; start speeds are drawn uniformly within it)."""
+    friction: tuple[float, ...] = ()
+    """Road friction values; empty: the task's grid (0.4 to 1.0 in steps of 0.025)."""
+    friction_weights: tuple[float, ...] = ()
+    """Their probabilities (normalised); empty: uniform."""
+    episode_s: float = 60.0
+    """Seconds per episode (shorter if it ends in a collision)."""
+    estimator: str = "both"
+    """"mc", "is", or "both"."""
+    episodes: int = 2048
+    """Episodes per estimator."""
+    worlds: int = 256
+    """Worlds simulated at once (a checkpoint is written after each such chunk)."""
+    defensive_share: float = 0.2
+    """alpha: the nominal model's share of the proposal (every weight is at most 1 / alpha)."""
+    fit_episodes: int = 512
+    """Episodes per cross-entropy iteration of the proposal's fit."""
+    fit_iterations: int = 3
+    """Cross-entropy iterations of the proposal's fit."""
+    elite: float = 0.1
+    """Share of a fit iteration's episodes the proposal is refitted to."""
+    initial: LeadModel = DEFAULT_TILT
+    """Where the tilted lead starts (`proposal_from_cases` sets it from a run's cases)."""
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        from mjarl.agents import followers
+
+        object.__setattr__(self, "follower", followers.name_of(self.follower))
+        if self.estimator not in ("mc", "is", "both"):
+            raise ConfigError(f"estimator must be 'mc', 'is' or 'both', got {self.estimator!r}")
+        for name in ("episodes", "fit_episodes", "fit_iterations"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+                raise ConfigError(f"{name} must be a positive integer, got {value!r}")
+        if not (isinstance(self.worlds, int) and 1 <= self.worlds <= MAX_WORLDS):
+            raise ConfigError(f"worlds must be an integer in [1, {MAX_WORLDS}], got {self.worlds!r}")
+        if not 0 < self.defensive_share < 1:
+            raise ConfigError(f"defensive_share must be in (0, 1), got {self.defensive_share!r}")
+        if not 0 < self.elite < 1:
+            raise ConfigError(f"elite must be a fraction in (0, 1), got {self.elite!r}")
+        if self.friction_weights and len(self.friction_weights) != len(self.friction):
+            raise ConfigError(f"{len(self.friction_weights)} friction weights for {len(self.friction)} values")
+        if any(not (w >= 0) for w in self.friction_weights) or (self.friction_weights and sum(self.friction_weights) <= 0):
+            raise ConfigError(f"friction weights must be >= 0 with a positive sum, got {self.friction_weights}")
+        spec = self.spec()  # validates the speed range and the follower
+        if any(not (0 < mu <= 2) for mu in self.frictions(spec)[0]):
+            raise ConfigError(f"road friction must be in (0, 2], got {self.friction}")
+        followers.load(self.follower)
+
+    def spec(self) -> TaskSpec:
+        """The attack task with this estimate's follower, lead speed range and episode length."""
+        return tasks.get_spec("highway", "attack_12_35", follower=self.follower, episode_s=float(self.episode_s),
+                              lead_speed_mps=tuple(float(v) for v in self.lead_speed_mps))
+
+    def frictions(self, spec: TaskSpec) -> tuple[np.ndarray, np.ndarray]:
+        """The friction values and their nominal probabilities."""
+        values = np.asarray(self.friction or spec.friction_values, dtype=np.float64)
+        weights = np.asarray(self.friction_weights or np.ones(len(values)), dtype=np.float64)
+        return values, weights / weights.sum()
+
+
+@dataclasses.dataclass(frozen=True)
+class Proposal:
+    """The importance-sampling proposal: alpha (nominal lead, nominal friction) + (1 - alpha) (tilted lead,
+    tilted friction), one component drawn per episode."""
+
+    lead: LeadModel
+    """The tilted component's lead model."""
+    friction_probs: tuple[float, ...]
+    """The tilted component's friction probabilities, over the config's friction values."""
+    defensive_share: float
+    """alpha, the nominal component's share."""
+
+    def to_json(self) -> dict:
+        """Plain JSON (rate.json's `proposal`)."""
+        return {"lead": dataclasses.asdict(self.lead), "friction_probs": list(self.friction_probs),
+                "defensive_share": self.defensive_share}
+
+    @classmethod
+    def from_json(cls, d: dict) -> Proposal:
+        """The inverse of `to_json`."""
+        return cls(LeadModel(**d["lead"]), tuple(d["friction_probs"]), float(d["defensive_share"]))
+
+
+@dataclasses.dataclass(frozen=True)
+class Draws:
+    """Everything an episode draws, for a chunk of episodes."""
+
+    friction_index: np.ndarray
+    """Index into the friction values, per episode."""
+    start: EpisodeStart
+    """Friction, start speed and gap, per episode."""
+    lead_mps2: np.ndarray
+    """(episodes, steps) lead commands, m/s^2, before the task's limits."""
+    stats: dict
+    """The lead draws' complete-data statistics (`LeadModel.sample`)."""
+    log_weight: np.ndarray
+    """log p_nominal / q (0 when drawn from the nominal model)."""
+
+
+def draw(config: RateConfig, spec: TaskSpec, n: int, rng: np.random.Generator, proposal: Proposal | None) -> Draws:
+    """`n` episodes' draws from the nominal model (`proposal` None) or from `proposal`, with their weights."""
+    values, p_f = config.frictions(spec)
+    steps, dt = spec.episode_steps, spec.control_timestep_s
+    nominal = LeadModel()
+    if proposal is None:
+        fi = rng.choice(len(values), size=n, p=p_f)
+        lead, stats = nominal.sample(n, steps, dt, rng)
+        log_w = np.zeros(n)
+    else:
+        q_f = np.asarray(proposal.friction_probs)
+        tilted = rng.random(n) >= proposal.defensive_share
+        fi = np.where(tilted, rng.choice(len(values), size=n, p=q_f), rng.choice(len(values), size=n, p=p_f))
+        lead, stats = np.empty((n, steps)), {}
+        for flag, model in ((False, nominal), (True, proposal.lead)):
+            rows = np.flatnonzero(tilted == flag)
+            if len(rows):
+                lead[rows], s = model.sample(len(rows), steps, dt, rng)
+                for key, value in s.items():
+                    stats.setdefault(key, np.zeros(n))[rows] = value
+        with np.errstate(divide="ignore"):  # a friction the tilt gives no probability: log 0, never drawn by it
+            log_p = np.log(p_f[fi]) + nominal.log_likelihood(lead, dt)
+            log_t = np.log(q_f[fi]) + proposal.lead.log_likelihood(lead, dt)
+        alpha = proposal.defensive_share
+        log_w = log_p - np.logaddexp(math.log(alpha) + log_p, math.log1p(-alpha) + log_t)
+    v_lo, v_hi = spec.start_speed_mps
+    h, spread = spec.initial_headway_s, spec.initial_headway_spread_s
+    speed = rng.uniform(v_lo, v_hi, size=n)
+    headway = rng.uniform(h - spread, h + spread, size=n) if spread > 0 else np.full(n, h)
+    start = EpisodeStart(friction=values[fi], speed_mps=speed, gap_m=headway * speed)
+    return Draws(fi, start, lead, stats, log_w)
+
+
+def simulate(arena: Arena, draws: Draws) -> dict:
+    """Drive the chunk's episodes in `arena` (one world each); per episode: collided, seconds and follower
+    metres driven, least headway, closing speed at impact and the danger score (lower is worse)."""
+    n = len(draws.log_weight)
+    if arena.num_worlds != n:
+        raise ConfigError(f"{n} episodes for an arena of {arena.num_worlds} worlds")
+    dt = arena.spec.control_timestep_s
+    arena.reset(None, draws.start)
+    hit, running = np.zeros(n, bool), np.ones(n, bool)
+    impact, min_th = np.zeros(n), np.full(n, np.inf)
+    steps, metres = np.zeros(n), np.zeros(n)
+    for k in range(arena.spec.episode_steps):
+        closing = -arena.obs.relative_speed_mps
+        step = arena.step(draws.lead_mps2[:, k])
+        steps += running
+        metres += np.where(running, step.obs.follower_speed_mps * dt, 0.0)
+        min_th = np.where(running, np.minimum(min_th, step.obs.headway_s), min_th)
+        new = running & step.obs.collision
+        impact[new] = closing[new]
+        hit |= new
+        running &= ~step.terminated
+        if not running.any():
+            break
+    return {"collided": hit, "seconds": steps * dt, "metres": metres, "min_headway_s": min_th,
+            "impact_speed_mps": impact, "score": episode_score(hit, impact, min_th)}
+
+
+def refit(config: RateConfig, proposal: Proposal, draws: Draws, outcome: dict, spec: TaskSpec) -> tuple[Proposal, float]:
+    """One cross-entropy step: the level gamma (the elite share's score, never below a collision's) and
+    the proposal refitted to the episodes at or below it, each weighted by its likelihood ratio."""
+    score = outcome["score"]
+    gamma = max(float(np.quantile(score, config.elite)), 0.0)
+    w = np.where(score <= gamma, np.exp(draws.log_weight), 0.0)
+    if w.sum() <= 0:
+        return proposal, gamma
+    fitted = fit_hard_braking(proposal.lead, draws.stats, w, spec.control_timestep_s)
+    # CE's smoothed update (de Boer et al. 2005): half the new fit, half the old, so that a few heavy
+    # elite episodes cannot throw the proposal away from what it already found
+    old = dataclasses.asdict(proposal.lead)
+    lead = LeadModel(**{k: SMOOTHING * v + (1 - SMOOTHING) * old[k] for k, v in dataclasses.asdict(fitted).items()})
+    values, p_f = config.frictions(spec)
+    # the elite's friction, each value spread over its neighbours (a road of 0.425 is much like one of
+    # 0.4), then smoothed likewise and mixed with the nominal: a value the elite never drew keeps some
+    kernel = np.exp(-0.5 * ((values[:, None] - values[None, :]) / FRICTION_BANDWIDTH) ** 2)
+    counts = kernel @ np.bincount(draws.friction_index, weights=w, minlength=len(values))
+    fit_f = 0.8 * counts / counts.sum() + 0.2 * p_f
+    q_f = SMOOTHING * fit_f + (1 - SMOOTHING) * np.asarray(proposal.friction_probs)
+    return Proposal(lead, tuple(float(x) for x in q_f / q_f.sum()), proposal.defensive_share), gamma
+
+
+def initial_proposal(config: RateConfig, spec: TaskSpec) -> Proposal:
+    """The proposal the fit starts from: `config.initial`'s lead, the nominal friction."""
+    return Proposal(config.initial, tuple(float(x) for x in config.frictions(spec)[1]), config.defensive_share)
+
+
+def proposal_from_cases(lead_commands: list[np.ndarray], dt_s: float, base: LeadModel = DEFAULT_TILT) -> LeadModel:
+    """A tilted lead model from what the adversaries found: the rate, mean duration, level and spread of the
+    hard braking (commands below plausibility's `HARD_BRAKING_MPS2`) in the cases' lead commands; `base`
+    where the cases brake nowhere hard."""
+    events, hard, seconds = 0, [], 0.0
+    for a in lead_commands:
+        a = np.asarray(a, dtype=np.float64)
+        braking = a < HARD_BRAKING_MPS2
+        events += int(braking[0]) + int(np.sum(braking[1:] & ~braking[:-1]))
+        hard.append(a[braking])
+        seconds += len(a) * dt_s
+    levels = np.concatenate(hard) if hard else np.zeros(0)
+    if events == 0 or seconds <= 0:
+        return base
+    return dataclasses.replace(
+        base, hard_braking_rate_per_h=events / seconds * 3600.0,
+        hard_braking_duration_s=max(len(levels) * dt_s / events, 0.5),
+        hard_braking_mean_mps2=float(levels.mean()), hard_braking_sd_mps2=max(float(levels.std()), 0.3))
+
+
+def chunk_rng(seed: int, phase: int, index: int) -> np.random.Generator:
+    """The generator of chunk `index` of `phase` (0: Monte Carlo, 1: importance sampling, 2 + k: fit
+    iteration k): derived from these alone, so a resumed estimate draws what an uninterrupted one does."""
+    return np.random.default_rng([seed, phase, index])
+
+
+def chunk_sizes(total: int, worlds: int) -> list[int]:
+    """`total` episodes in chunks of at most `worlds`."""
+    return [min(worlds, total - i) for i in range(0, total, worlds)]

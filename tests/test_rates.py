@@ -1,0 +1,168 @@
+"""Crash rates under the naturalistic lead model (issue 34): the model's exact likelihood, the estimators
+against closed forms, checkpoints that resume to the same numbers, and the reference drivers."""
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from mjarl.agents import zoo
+from mjarl.testing import plausibility, rate_run, rates
+from mjarl.testing import rate_estimates as est
+from mjarl.testing.cases import Case
+from mjarl.testing.lead_model import LeadModel, fit_hard_braking
+
+DT = 0.04
+DATA = Path(__file__).parent / "data"
+
+
+def test_the_nominal_family_member_is_plausibilitys_model_exactly():
+    rng = np.random.default_rng(0)
+    rows = np.stack([plausibility.sample_lead(400, DT, rng) for _ in range(4)])
+    rows[2, 100:175] = -6.0  # a hard brake the model must score through its second regime
+    ours = LeadModel().log_likelihood(rows, DT)
+    theirs = [plausibility.lead_log_likelihood(r, DT) for r in rows]
+    np.testing.assert_allclose(ours, theirs, rtol=1e-12, atol=1e-8)
+
+
+def test_a_tilted_model_draws_what_its_parameters_say_and_the_fit_recovers_them():
+    model = LeadModel(hard_braking_rate_per_h=360.0, hard_braking_duration_s=3.0, hard_braking_mean_mps2=-5.5)
+    _, s = model.sample(400, 1500, DT, np.random.default_rng(1))
+    # entries per ordinary step: rate x dt; exits per hard-braking step: dt / duration (Poisson counts)
+    expected_entries = s["o_steps"].sum() * 360.0 / 3600.0 * DT
+    assert abs(s["entries"].sum() - expected_entries) < 5 * math.sqrt(expected_entries)
+    fitted = fit_hard_braking(LeadModel(), s, np.ones(400), DT)
+    assert fitted.hard_braking_rate_per_h == pytest.approx(360.0, rel=0.1)
+    assert fitted.hard_braking_duration_s == pytest.approx(3.0, rel=0.1)
+    assert fitted.hard_braking_mean_mps2 == pytest.approx(-5.5, abs=0.15)
+    assert fitted.ordinary_sd_mps2 == pytest.approx(plausibility.ORDINARY_ACCEL_SD_MPS2, rel=0.02)
+
+
+def test_wilson_is_the_score_interval():
+    k, n, z = 7, 40, stats.norm.ppf(0.975)
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    assert est.wilson(k, n) == pytest.approx((centre - half, centre + half), rel=1e-9)
+    assert est.wilson(0, 100)[0] == 0.0 and est.wilson(0, 100)[1] == pytest.approx(z * z / (100 + z * z))
+    assert est.format_proportion(7, 40) == "7 / 40 (18 %, 95 % CI 9-32 %)"
+
+
+def closed_form_first_step(threshold: float) -> float:
+    """P(a_0 < threshold) under the nominal model: the stationary mixture of the two regimes' marginals."""
+    m = LeadModel().terms(DT)
+    pi_b = m["init_b"]
+    return ((1 - pi_b) * stats.norm.cdf(threshold / plausibility.ORDINARY_ACCEL_SD_MPS2)
+            + pi_b * stats.norm.cdf((threshold - plausibility.HARD_BRAKING_MEAN_MPS2) / plausibility.HARD_BRAKING_SD_MPS2))
+
+
+def test_importance_sampling_estimates_a_closed_form_probability_within_its_interval():
+    """The event 'the lead's first command is below -3 m/s^2' has a closed-form probability (about 5e-4)
+    under the nominal model. Episodes drawn from the default proposal (a defensive mixture), weighted by the
+    exact likelihood ratio of their whole 2 s command sequence and friction, estimate it within their
+    interval; plain Monte Carlo with as many episodes sees almost nothing."""
+    truth = closed_form_first_step(-3.0)
+    assert 4e-4 < truth < 6e-4
+    config = rates.RateConfig(follower="reference", episode_s=2.0, episodes=8, fit_episodes=1)
+    spec = config.spec()
+    proposal = rates.initial_proposal(config, spec)
+    draws = rates.draw(config, spec, 6000, np.random.default_rng(2), proposal)
+    event = draws.lead_mps2[:, 0] < -3.0
+    e = est.importance_sampling(event, draws.log_weight, max_weight=1 / proposal.defensive_share)
+    assert e.ci95[0] <= truth <= e.ci95[1], (truth, e)
+    assert e.relative_variance < 0.02 / truth  # > 50x fewer episodes than Monte Carlo's (1 - p) / p
+    assert np.all(np.exp(draws.log_weight) <= 1 / proposal.defensive_share + 1e-9)
+    assert e.mean_weight == pytest.approx(1.0, abs=0.1) and not e.warnings
+    nominal = rates.draw(config, spec, 6000, np.random.default_rng(3), None)
+    mc = est.monte_carlo(nominal.lead_mps2[:, 0] < -3.0)
+    assert mc.ci95[0] <= truth <= mc.ci95[1] and mc.collisions < 10 and mc.warnings
+
+
+def test_each_weight_is_the_exact_ratio_of_the_two_densities():
+    config = rates.RateConfig(follower="reference", episode_s=2.0, episodes=8, friction=(0.4, 1.0),
+                              friction_weights=(1.0, 3.0))
+    spec = config.spec()
+    proposal = dataclasses.replace(rates.initial_proposal(config, spec), friction_probs=(0.9, 0.1))
+    d = rates.draw(config, spec, 5, np.random.default_rng(4), proposal)
+    for i in range(5):
+        p = [0.25, 0.75][d.friction_index[i]] * math.exp(plausibility.lead_log_likelihood(d.lead_mps2[i], DT))
+        q_tilt = [0.9, 0.1][d.friction_index[i]] * math.exp(float(proposal.lead.log_likelihood(d.lead_mps2[i], DT)[0]))
+        q = 0.2 * p + 0.8 * q_tilt
+        assert math.exp(d.log_weight[i]) == pytest.approx(p / q, rel=1e-9)
+
+
+def test_weights_that_degenerate_are_said():
+    collided = np.zeros(1000, bool)
+    collided[:3] = True
+    log_w = np.full(1000, -20.0)
+    log_w[0] = 0.0
+    e = est.importance_sampling(collided, log_w)
+    assert any("degenerate" in w for w in e.warnings)
+    assert any("mean weight" in w for w in e.warnings)
+
+
+@pytest.mark.slow
+def test_a_rate_run_gives_both_estimates_and_resumes_to_the_same_numbers(tmp_path):
+    config = rates.RateConfig(follower="tests.followers_for_tests:coaster", episode_s=10.0, episodes=48, worlds=16,
+                              fit_episodes=16, fit_iterations=1)
+    whole = rate_run.run(config, out=tmp_path / "a")
+    assert whole.mc.estimate.collisions > 0 and whole.importance is not None
+    for r in (whole.mc, whole.importance):
+        assert r.per_hour_ci95[0] <= r.per_hour <= r.per_hour_ci95[1]
+        assert r.per_million_km_ci95[0] <= r.per_million_km <= r.per_million_km_ci95[1]
+    (tmp_path / "a" / "chunks" / "is_00001.npz").unlink()  # a run killed after two of three chunks
+    (tmp_path / "a" / "chunks" / "is_00002.npz").unlink()
+    again = rate_run.run(config, out=tmp_path / "a")
+    assert again.to_json() == whole.to_json()
+    with pytest.raises(Exception, match="holds another run"):
+        rate_run.run(dataclasses.replace(config, seed=1), out=tmp_path / "a")
+    saved = json.loads((tmp_path / "a" / "result.json").read_text())
+    assert saved["mc"]["collisions"] == whole.mc.estimate.collisions
+
+
+def test_the_references_are_registered_and_documented_as_references():
+    assert zoo.REFERENCES == ("ref_r157", "ref_nieon")
+    for name in zoo.REFERENCES:
+        assert zoo.REGISTRY[name].description.startswith("REFERENCE")
+
+
+def make_obs(n, gap, v_f, v_rel, a_lead):
+    from mjarl.sim.core import Observation
+
+    fields = {f.name: np.zeros(n) for f in dataclasses.fields(Observation)}
+    fields.update(gap_m=np.full(n, gap), follower_speed_mps=np.full(n, v_f), relative_speed_mps=np.full(n, v_rel),
+                  lead_accel_mps2=np.full(n, a_lead), lead_speed_mps=np.full(n, v_f + v_rel),
+                  headway_s=np.full(n, gap / v_f), collision=np.zeros(n, bool), friction=np.full(n, 1.0))
+    return Observation(**fields)
+
+
+def test_r157_reacts_after_its_reaction_time_and_ramps_at_its_jerk():
+    driver = zoo.ZOO["ref_r157"]()
+    driver.reset(np.arange(2), [None, None])
+    commands = [driver.act(make_obs(2, 50.0, 30.0, -1.0, -6.0))[0] for _ in range(60)]
+    normal = commands[0]
+    # perceived at the first step; 0.75 s later (step 19, counting from 0) the brake starts at one jerk step
+    assert all(c == pytest.approx(normal) for c in commands[:18])
+    step = 0.774 * 9.81 / 0.6 * DT
+    assert commands[18] == pytest.approx(min(normal, -step))
+    assert commands[19] == pytest.approx(-2 * step)
+    assert min(commands) == pytest.approx(-0.774 * 9.81)
+    assert commands[18 + 15] == pytest.approx(-0.774 * 9.81)  # 0.6 s to full deceleration
+
+
+@pytest.mark.slow
+def test_analysis_labels_a_zoo_case_per_reference_driver():
+    from mjarl.testing.analysis import analyse
+
+    case = Case.load(DATA / "zoo_cases_abs_40ms" / "reaction_delay_12_35.json")
+    a = analyse(case)
+    assert set(a["references"]) == set(zoo.REFERENCES)
+    for verdict in a["references"].values():
+        assert isinstance(verdict["preventable"], bool)
+        assert verdict["preventable"] == (verdict["impact_speed_mps"] is None)
+        if not verdict["preventable"]:
+            assert verdict["mitigated"] == (verdict["impact_speed_mps"] < a["impact_speed_mps"])
