@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mjarl.testing.rate_estimates import format_proportion, wilson
 from mjarl import files
 from mjarl.experiments import report
 from mjarl.experiments.campaign import PAPER_SPEED_RANGES, CampaignConfig, check_inputs, run_campaign
@@ -161,6 +162,7 @@ def summarise(outcomes: list[dict], seed: int = 0) -> list[dict]:
                 "method": method,
                 "runs": len(runs),
                 "found": sum(f is not None for f in firsts),
+                "found_ci95": wilson(sum(f is not None for f in firsts), len(runs)),
                 "episodes_to_first": median_with_interval(episodes, rng),
                 "hours_to_first": median_with_interval(hours, rng),
                 "lowest_min_headway_s": min(r["lowest_min_headway_s"] for r in runs),
@@ -238,7 +240,7 @@ def markdown(config: PowerConfig, cells: list[dict], ranked: list[dict], command
         f"in {config.worlds} parallel worlds, friction drawn per episode from the paper's 25 values; a run ends at "
         "its first collision. Episodes and simulated hours to the first collision count every episode finished up "
         "to and including it; the median is over seeds, with a bootstrap 90 % interval over seeds in brackets, and "
-        "a seed without a collision counts as never.",
+        "a seed without a collision counts as never. Shares of runs are k / n with a 95 % Wilson interval.",
         "",
         "## Ranking",
         "",
@@ -249,7 +251,7 @@ def markdown(config: PowerConfig, cells: list[dict], ranked: list[dict], command
     for i, r in enumerate(ranked, 1):
         lines.append(
             f"| {i} | `{r['method']}` | {r['cells_found']} / {r['cracked_cells']} | {r['cells_any']} | "
-            f"{r['runs_found']} / {r['runs']} | {_num(r['median_episodes_over_cracked'], 1)} |"
+            f"{format_proportion(r['runs_found'], r['runs'])} | {_num(r['median_episodes_over_cracked'], 1)} |"
         )
     lines += [
         "",
@@ -262,7 +264,7 @@ def markdown(config: PowerConfig, cells: list[dict], ranked: list[dict], command
     for c in cells:
         lo, hi = c["speed"]
         lines.append(
-            f"| {c['follower']} | [{lo:g}, {hi:g}] | `{c['method']}` | {c['found']} of {c['runs']} | "
+            f"| {c['follower']} | [{lo:g}, {hi:g}] | `{c['method']}` | {format_proportion(c['found'], c['runs'])} | "
             f"{_interval(c['episodes_to_first'])} | {_interval(c['hours_to_first'], 2)} | "
             f"{c['lowest_min_headway_s']:.3f} |"
         )

@@ -17,7 +17,9 @@ import numpy as np
 from mjarl import files
 from mjarl.agents.followers import file_name
 from mjarl.sim.spec import LEGACY_PHYSICS, card_entry
+from mjarl.experiments.headline import headline
 from mjarl.testing import compat, methods
+from mjarl.testing.rate_estimates import format_proportion
 
 PAPER_TABLE_II = {
     "il": {(17, 30): 486.6, (12, 35): 644.0, (12, 30): 799.6, (17, 35): 315.2},
@@ -121,15 +123,18 @@ def tables(cells: list[dict]) -> str:
     lines = [
         "### Table II: collisions per run",
         "",
-        "| follower / adversary | v_lead, m/s | runs | episodes per run | collisions per run (mean ± std) | paper |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| follower / adversary | v_lead, m/s | runs | episodes per run | collisions per run (mean ± std) | "
+        "episodes with a collision (95 % Wilson CI) | runs with a collision (95 % Wilson CI) | paper |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for (follower, speed), runs in sorted(groups.items()):
         counts = [sum(int(r["collision"]) for r in c["rows"]) for c in runs]
         paper = _paper_value(PAPER_TABLE_II, runs, speed)
+        episodes = sum(len(c["rows"]) for c in runs)
         lines.append(
             f"| {follower} | [{speed[0]:g}, {speed[1]:g}] | {len(runs)} | "
-            f"{min(len(c['rows']) for c in runs)} | {_fmt(counts)} | {paper if paper is not None else '—'} |"
+            f"{min(len(c['rows']) for c in runs)} | {_fmt(counts)} | {format_proportion(sum(counts), episodes)} | "
+            f"{format_proportion(sum(k > 0 for k in counts), len(runs))} | {paper if paper is not None else '—'} |"
         )
     lines += [
         "",
@@ -222,7 +227,8 @@ def sampled_cases(cells: list[dict], per_run: int = CASES_PER_RUN) -> list[Path]
 
 
 def _share(values: list) -> str:
-    return f"{sum(values)}/{len(values)} ({np.mean(values):.0%})" if values else "—"
+    """k / n with the share and its 95 % Wilson interval."""
+    return format_proportion(sum(values), len(values)) if values else "—"
 
 
 def collision_modes(result: dict) -> str:
@@ -273,8 +279,9 @@ def collision_modes(result: dict) -> str:
         "",
         "| follower / adversary | v_lead, m/s | cases analysed | at fault (RSS) | at fault (RSS, 1 s response) | "
         "avoidable | median impact, m/s | median delta-v follower, m/s | median energy, kJ | "
-        "median lead peak decel, m/s^2 | median lead s beyond 3 m/s^2 | median lead log-likelihood per s |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "median lead peak decel, m/s^2 | median lead s beyond 3 m/s^2 | median lead log-likelihood per s | "
+        "preventable by `ref_r157` | preventable by `ref_nieon` |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     groups: dict = {}
     for c in result["cases"]:
@@ -288,9 +295,16 @@ def collision_modes(result: dict) -> str:
             f"{np.median([x['impact_speed_mps'] for x in a]):.1f} | "
             f"{np.median([x['delta_v_follower_mps'] for x in a]):.1f} | "
             f"{np.median([x['energy_j'] for x in a]) / 1e3:.0f} | {_median_plausibility(a, 'peak_decel_mps2')} | "
-            f"{_median_plausibility(a, 'hard_braking_s')} | {_median_plausibility(a, 'log_likelihood_per_s')} |"
+            f"{_median_plausibility(a, 'hard_braking_s')} | {_median_plausibility(a, 'log_likelihood_per_s')} | "
+            f"{_referenced(a, 'ref_r157')} | {_referenced(a, 'ref_nieon')} |"
         )
     return "\n".join(lines)
+
+
+def _referenced(analyses: list[dict], reference: str) -> str:
+    """How many of the analyses (of format 3) `reference` prevents, with the interval, else —."""
+    known = [x["references"][reference]["preventable"] for x in analyses if reference in (x.get("references") or {})]
+    return _share(known)
 
 
 def _median_plausibility(analyses: list[dict], key: str) -> str:
@@ -368,6 +382,8 @@ def write_report(out: Path, drive_test_hours: float = 1.0, progress: bool = True
         "to the task's limits. "
         "Paper: Kuutti, Fallah, Bowden (ICRA 2020); its followers are other networks in another simulator, "
         "so its numbers are a reference, not a target.",
+        "",
+        headline(analysed, collisions),
         "",
         tables(cells),
         "",

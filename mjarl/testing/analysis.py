@@ -21,12 +21,16 @@ no analysis (`CaseDiverged`):
   momenta before and after.
 - **Mode features** describe the lead's manoeuvre over the last `FEATURE_WINDOW_S`, the follower's state
   as t_h fell through 2 s, the friction and the impact speed (`mjarl.experiments.modes` clusters them).
+- **References**: each reference driver (`mjarl.agents.zoo.references`) drives the follower's car from the
+  case's start, through the same lead commands, friction and start; the case is *preventable* by it if it
+  does not collide, *mitigated* if it collides at a lower closing speed.
 - **Plausibility** of the lead's commands up to the impact, within the task's limits
   (`mjarl.testing.plausibility`): peak deceleration and jerk, hard braking, and the log-likelihood under
   a model of naturalistic highway driving (docs/plausibility.md).
 
 Analyses are versioned by `FORMAT`; one of an earlier format (`FORMATS_READ`) stays readable and lacks
-what came later (format 1: no `plausibility`), and `analyze` replaces it by a fresh one.
+what came later (format 1: no `plausibility`; formats 1 and 2: no `references`), and `analyze`
+replaces it by a fresh one.
 """
 
 from __future__ import annotations
@@ -46,9 +50,9 @@ from mjarl.testing.cases import Case, CaseError, CaseRun, verdict
 from mjarl.testing.plausibility import plausibility
 from mjarl.version import __version__
 
-FORMAT = "mjarl-collision-analysis/2"
-"""Format 2 adds `plausibility`."""
-FORMATS_READ = ("mjarl-collision-analysis/1", FORMAT)
+FORMAT = "mjarl-collision-analysis/3"
+"""Format 2 adds `plausibility`, format 3 `references` (preventable, mitigated per reference driver)."""
+FORMATS_READ = ("mjarl-collision-analysis/1", "mjarl-collision-analysis/2", FORMAT)
 """Analysis formats this version reads (an older one lacks the entries added since)."""
 FEATURE_WINDOW_S = 25.0
 """The lead manoeuvre a mode is described by: the last 25 s before the impact (the issue asks 20-30 s)."""
@@ -215,13 +219,18 @@ def _severity(run: CaseRun, last_cmd: float, masses: tuple[float, float], dt: fl
     }
 
 
-def _counterfactual(case: Case, from_row: int, dt: float, follower: object = None) -> dict:
-    """Re-simulate from the recorded state at `from_row` with `FullBrake` driving the follower's car."""
+def _counterfactual(case: Case, from_row: int, dt: float, follower: object = None, driver: object = None) -> dict:
+    """Re-simulate from the recorded state at `from_row` with `driver` (default `FullBrake`) driving the
+    follower's car; a driver with a `reset` is reset there, as at an episode's start."""
     spec = case.spec
     run = CaseRun(case, follower, trust=True)
     for _ in range(from_row):
         run.step()
-    run.arena.driver = FullBrake(max_brake_mps2=-spec.follower_accel_mps2[0])
+    if driver is None:
+        driver = FullBrake(max_brake_mps2=-spec.follower_accel_mps2[0])
+    elif hasattr(driver, "reset"):
+        driver.reset(np.arange(1), [np.random.default_rng(0)])  # the references draw nothing
+    run.arena.driver = driver
     horizon = len(case.lead_accel_mps2)
     last_row = horizon + int(round(COUNTERFACTUAL_EXTRA_S / dt))
     min_gap = float(run.obs.gap_m[0])
@@ -235,6 +244,24 @@ def _counterfactual(case: Case, from_row: int, dt: float, follower: object = Non
         if row > horizon and step.obs.relative_speed_mps[0] > 0:
             break  # past the recording, the follower is slower than a lead that brakes at its limit
     return {"avoidable": True, "avoid_margin_m": min_gap, "oracle_impact_speed_mps": None}
+
+
+def reference_verdicts(case: Case, impact_speed_mps: float, follower: object = None) -> dict:
+    """Each reference driver (`mjarl.agents.zoo.REFERENCES`) in the follower's seat from the case's start:
+    the same lead commands (past the recorded collision, braking at the task's limit), friction and start.
+    `preventable`: the reference does not collide; `mitigated`: it collides at a lower closing speed than
+    the follower's `impact_speed_mps`."""
+    from mjarl.agents.zoo import REFERENCES, ZOO
+
+    out = {}
+    for name in REFERENCES:
+        driver = ZOO[name](control_timestep_s=case.spec.control_timestep_s)
+        driver.accel_range_mps2 = case.spec.follower_accel_mps2
+        cf = _counterfactual(case, 0, case.spec.control_timestep_s, follower, driver)
+        hit = cf["oracle_impact_speed_mps"]
+        out[name] = {"preventable": cf["avoidable"], "mitigated": hit is not None and hit < impact_speed_mps,
+                     "impact_speed_mps": hit, "min_gap_m": cf["avoid_margin_m"] if cf["avoidable"] else None}
+    return out
 
 
 def collision_type(v_follower: float, v_lead: float, stopped_mps: float = 0.05) -> str:
@@ -314,6 +341,7 @@ def analyse(case: Case, path: str | Path = "<case>", trust: bool = False, follow
         "counterfactual": counterfactual,
         "features": mode_features(trace, hit, dt),
         "plausibility": lead_plausibility(case, hit),
+        "references": reference_verdicts(case, case.impact_speed_mps if found == "bit-exact" else impact, follower),
     }
 
 

@@ -10,6 +10,7 @@ follower is asked for (`mjarl.agents.followers.load`), e.g. `load("acc_iso15622"
 | `friction_blind_aeb` | ACC + emergency brake that triggers at the last moment for a dry road |
 | `idm` | none by design: Treiber's Intelligent Driver Model, a strong control |
 | `il_naturalistic` | the shipped IL recipe trained without emergency braking in the demonstrations |
+| `ref_r157`, `ref_nieon` | none: reference drivers (`references`), what `mjarl analyze` judges a collision against |
 
 One module per follower, each registering itself with `register` (`mjarl.agents.zoo.registry`): `ZOO`
 and `describe()` read the registry. Adding a zoo follower is one new module here, imported below, plus
@@ -36,11 +37,13 @@ from mjarl.agents.zoo.reaction_delay import ReactionDelayFollower
 from mjarl.agents.zoo.friction_blind_aeb import FrictionBlindAEB
 from mjarl.agents.zoo.idm import IDMFollower
 from mjarl.agents.zoo.il_naturalistic import IL_NATURALISTIC_WEIGHTS
+from mjarl.agents.zoo.references import REFERENCES, ReferenceDriver
 # isort: on
 
 __all__ = [
     "G_MPS2",
     "IL_NATURALISTIC_WEIGHTS",
+    "REFERENCES",
     "REGISTRY",
     "ZOO",
     "FrictionBlindAEB",
@@ -48,6 +51,7 @@ __all__ = [
     "ILFlawFollower",
     "ISO15622ACC",
     "ReactionDelayFollower",
+    "ReferenceDriver",
     "ZooEntry",
     "ZooFollowerError",
     "describe",
