@@ -26,6 +26,7 @@ nav:
       - Campaigns: campaigns.md
       - What the collisions mean: analysis.md
       - Plausibility of the lead: plausibility.md
+      - Crash rates and reference drivers: rates.md
       - The mildest crashing lead: minimize.md
       - Throughput: performance.md
       - Where a packed run's time goes: profile.md

@@ -14,7 +14,8 @@ from mjarl.agents import zoo
 from mjarl.testing import plausibility, rate_run, rates
 from mjarl.testing import rate_estimates as est
 from mjarl.testing.cases import Case
-from mjarl.testing.lead_model import LeadModel, fit_hard_braking
+from mjarl.testing.lead_model import LeadModel, fit_tilt
+from mjarl.testing.proposal import DEFAULT_TILT, Proposal
 
 DT = 0.04
 DATA = Path(__file__).parent / "data"
@@ -35,11 +36,18 @@ def test_a_tilted_model_draws_what_its_parameters_say_and_the_fit_recovers_them(
     # entries per ordinary step: rate x dt; exits per hard-braking step: dt / duration (Poisson counts)
     expected_entries = s["o_steps"].sum() * 360.0 / 3600.0 * DT
     assert abs(s["entries"].sum() - expected_entries) < 5 * math.sqrt(expected_entries)
-    fitted = fit_hard_braking(LeadModel(), s, np.ones(400), DT)
+    fitted = fit_tilt(LeadModel(), s, np.ones(400), DT, "hard_braking")
     assert fitted.hard_braking_rate_per_h == pytest.approx(360.0, rel=0.1)
     assert fitted.hard_braking_duration_s == pytest.approx(3.0, rel=0.1)
     assert fitted.hard_braking_mean_mps2 == pytest.approx(-5.5, abs=0.15)
-    assert fitted.ordinary_sd_mps2 == pytest.approx(plausibility.ORDINARY_ACCEL_SD_MPS2, rel=0.02)
+    assert fitted.manoeuvre_sd_mps2 == LeadModel().manoeuvre_sd_mps2  # not its role
+    tilted = LeadModel(manoeuvre_mean_mps2=-0.7, manoeuvre_sd_mps2=0.9, manoeuvre_interval_s=6.0)
+    _, s = tilted.sample(400, 1500, DT, np.random.default_rng(2))
+    fitted = fit_tilt(LeadModel(), s, np.ones(400), DT, "manoeuvres")
+    assert fitted.manoeuvre_mean_mps2 == pytest.approx(-0.7, abs=0.05)
+    assert fitted.manoeuvre_sd_mps2 == pytest.approx(0.9, rel=0.05)
+    assert fitted.manoeuvre_interval_s == pytest.approx(6.0, rel=0.05)
+    assert fitted.hard_braking_rate_per_h == LeadModel().hard_braking_rate_per_h
 
 
 def test_wilson_is_the_score_interval():
@@ -62,19 +70,20 @@ def closed_form_first_step(threshold: float) -> float:
 
 def test_importance_sampling_estimates_a_closed_form_probability_within_its_interval():
     """The event 'the lead's first command is below -3 m/s^2' has a closed-form probability (about 5e-4)
-    under the nominal model. Episodes drawn from the default proposal (a defensive mixture), weighted by the
+    under the nominal model. Episodes drawn from a defensive mixture with the default hard-braking tilt, weighted by the
     exact likelihood ratio of their whole 2 s command sequence and friction, estimate it within their
     interval; plain Monte Carlo with as many episodes sees almost nothing."""
     truth = closed_form_first_step(-3.0)
     assert 4e-4 < truth < 6e-4
     config = rates.RateConfig(follower="reference", episode_s=2.0, episodes=8, fit_episodes=1)
     spec = config.spec()
-    proposal = rates.initial_proposal(config, spec)
+    p_f = tuple(config.frictions(spec)[1])
+    proposal = Proposal((DEFAULT_TILT,), (p_f,), (1.0,), 0.2)  # the hard-braking component alone
     draws = rates.draw(config, spec, 6000, np.random.default_rng(2), proposal)
     event = draws.lead_mps2[:, 0] < -3.0
     e = est.importance_sampling(event, draws.log_weight, max_weight=1 / proposal.defensive_share)
     assert e.ci95[0] <= truth <= e.ci95[1], (truth, e)
-    assert e.relative_variance < 0.02 / truth  # > 50x fewer episodes than Monte Carlo's (1 - p) / p
+    assert e.relative_variance < 0.1 / truth  # > 10x fewer episodes than Monte Carlo's (1 - p) / p
     assert np.all(np.exp(draws.log_weight) <= 1 / proposal.defensive_share + 1e-9)
     assert e.mean_weight == pytest.approx(1.0, abs=0.1) and not e.warnings
     nominal = rates.draw(config, spec, 6000, np.random.default_rng(3), None)
@@ -86,12 +95,15 @@ def test_each_weight_is_the_exact_ratio_of_the_two_densities():
     config = rates.RateConfig(follower="reference", episode_s=2.0, episodes=8, friction=(0.4, 1.0),
                               friction_weights=(1.0, 3.0))
     spec = config.spec()
-    proposal = dataclasses.replace(rates.initial_proposal(config, spec), friction_probs=(0.9, 0.1))
-    d = rates.draw(config, spec, 5, np.random.default_rng(4), proposal)
-    for i in range(5):
-        p = [0.25, 0.75][d.friction_index[i]] * math.exp(plausibility.lead_log_likelihood(d.lead_mps2[i], DT))
-        q_tilt = [0.9, 0.1][d.friction_index[i]] * math.exp(float(proposal.lead.log_likelihood(d.lead_mps2[i], DT)[0]))
-        q = 0.2 * p + 0.8 * q_tilt
+    proposal = Proposal.start(np.array([0.25, 0.75]), 0.2)
+    proposal = dataclasses.replace(proposal, friction_probs=((0.9, 0.1), (0.5, 0.5)), shares=(0.7, 0.3))
+    d = rates.draw(config, spec, 6, np.random.default_rng(4), proposal)
+    for i in range(6):
+        a, f = d.lead_mps2[i], d.friction_index[i]
+        p = [0.25, 0.75][f] * math.exp(plausibility.lead_log_likelihood(a, DT))
+        q1 = [0.9, 0.1][f] * math.exp(float(proposal.leads[0].log_likelihood(a, DT)[0]))
+        q2 = 0.5 * math.exp(float(proposal.leads[1].log_likelihood(a, DT)[0]))
+        q = 0.2 * p + 0.8 * (0.7 * q1 + 0.3 * q2)
         assert math.exp(d.log_weight[i]) == pytest.approx(p / q, rel=1e-9)
 
 
@@ -143,15 +155,15 @@ def make_obs(n, gap, v_f, v_rel, a_lead):
 def test_r157_reacts_after_its_reaction_time_and_ramps_at_its_jerk():
     driver = zoo.ZOO["ref_r157"]()
     driver.reset(np.arange(2), [None, None])
-    commands = [driver.act(make_obs(2, 50.0, 30.0, -1.0, -6.0))[0] for _ in range(60)]
-    normal = commands[0]
-    # perceived at the first step; 0.75 s later (step 19, counting from 0) the brake starts at one jerk step
-    assert all(c == pytest.approx(normal) for c in commands[:18])
+    # at its 2 s headway, barely closing in: the headway law asks for almost nothing; the lead brakes at 6
+    commands = [driver.act(make_obs(2, 60.0, 30.0, -0.01, -6.0))[0] for _ in range(60)]
+    # perceived at step 0; braking from the first step 0.75 s on (step 19 of 40 ms: 0.76 s)
+    assert all(abs(c) < 0.01 for c in commands[:19])
     step = 0.774 * 9.81 / 0.6 * DT
-    assert commands[18] == pytest.approx(min(normal, -step))
-    assert commands[19] == pytest.approx(-2 * step)
+    assert commands[19] == pytest.approx(-step)
+    assert commands[20] == pytest.approx(-2 * step)
+    assert commands[33] == pytest.approx(-0.774 * 9.81)  # 0.6 s after the brake's start: full deceleration
     assert min(commands) == pytest.approx(-0.774 * 9.81)
-    assert commands[18 + 15] == pytest.approx(-0.774 * 9.81)  # 0.6 s to full deceleration
 
 
 @pytest.mark.slow

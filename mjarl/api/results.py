@@ -110,6 +110,9 @@ class CaseAnalysis:
     """The lead's plausibility (`mjarl.testing.plausibility.plausibility`: peak_decel_mps2, peak_jerk_mps3,
     hard_braking_s, hard_braking_events, log_likelihood, log_likelihood_per_s); None in an analysis of
     format 1, written before it existed."""
+    references: dict | None = None
+    """Per reference driver (`mjarl.agents.zoo.REFERENCES`): preventable, mitigated, impact_speed_mps,
+    min_gap_m; None in an analysis of format 1 or 2, written before them."""
 
     @classmethod
     def from_record(cls, path: str | Path, analysis: dict, run: dict | None = None) -> CaseAnalysis:
@@ -125,7 +128,7 @@ class CaseAnalysis:
             collision_type=str(analysis["collision_type"]), mode=analysis.get("mode"),
             danger_onset=str(onset.get("kind")), seconds_before_impact=float(onset.get("seconds_before_impact", 0.0)),
             replay_verdict=str((analysis.get("replay") or {}).get("verdict", "bit-exact")), run=dict(run or {}),
-            details=analysis, plausibility=analysis.get("plausibility"))
+            details=analysis, plausibility=analysis.get("plausibility"), references=analysis.get("references"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -242,6 +245,10 @@ class AnalysisResult:
     def avoidable(self) -> int:
         """Cases the follower could have avoided by braking at once."""
         return sum(c.avoidable for c in self.cases)
+
+    def preventable(self, reference: str = "ref_r157") -> int:
+        """Cases that the reference driver `reference` avoids (same lead, friction and start)."""
+        return sum(bool((c.references or {}).get(reference, {}).get("preventable")) for c in self.cases)
 
     def of(self, case: CaseResult | str | Path) -> CaseAnalysis | None:
         """The analysis of one case (a `CaseResult` or its path); None if it was not analysed."""

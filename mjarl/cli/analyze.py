@@ -41,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
     at_fault = sum(c["analysis"]["follower_at_fault"] for c in cases)
     avoidable = sum(c["analysis"]["avoidable"] for c in cases)
     print(f"{len(cases)} cases: follower at fault (RSS) in {at_fault}, avoidable by braking at once in {avoidable}")
+    preventable = _print_references(cases)
     reproduced = [c["path"] for c in cases if (c["analysis"].get("replay") or {}).get("verdict") == "reproduced"]
     if reproduced:
         print(f"{len(reproduced)} of them replayed here only `reproduced` (not bit-exact; analysed from the replayed "
@@ -52,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     minimized = _minimize_modes(result, path.parent / "minimized", args) if args.minimize else None
     print(f"analysis: {path}")
     args.result = {"command": "analyze", "analysis": str(path), "cases": len(cases), "at_fault": at_fault,
-                   "avoidable": avoidable, "reproduced": reproduced, "diverged": result.get("diverged", []),
+                   "avoidable": avoidable, "preventable": preventable, "reproduced": reproduced, "diverged": result.get("diverged", []),
                    "modes": [{k: m.get(k) for k in MODE_KEYS} for m in result["modes"]]}
     if minimized is not None:
         args.result["minimized"] = minimized
@@ -93,3 +94,21 @@ def _minimize_modes(result: dict, out: Path, args: argparse.Namespace) -> list[d
         made.append({"mode": m["mode"], **minimize_one(m["representative"],
                                                          out / f"mode_{m['mode']}.min-{args.objective}.json", args)})
     return made
+
+
+def _print_references(cases: list[dict]) -> dict:
+    """Print each reference driver's verdicts (preventable, mitigated) over the cases; {reference: {"preventable":
+    k, "mitigated": m, "at_fault_and_preventable": j}}."""
+    from mjarl.agents.zoo import REFERENCES
+
+    counts = {}
+    for ref in REFERENCES:
+        verdicts = [(c["analysis"].get("references") or {}).get(ref) for c in cases]
+        known = [(v, c["analysis"]["follower_at_fault"]) for v, c in zip(verdicts, cases, strict=True) if v]
+        counts[ref] = {"preventable": sum(v["preventable"] for v, _ in known),
+                       "mitigated": sum(v["mitigated"] for v, _ in known),
+                       "at_fault_and_preventable": sum(v["preventable"] and f for v, f in known)}
+        print(f"reference {ref}: preventable in {counts[ref]['preventable']} of {len(known)}, mitigated in "
+              f"{counts[ref]['mitigated']}; follower at fault and preventable in "
+              f"{counts[ref]['at_fault_and_preventable']}")
+    return counts

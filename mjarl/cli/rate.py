@@ -54,7 +54,7 @@ def _initial(paths: list[str]) -> object:
 
     from mjarl.errors import MjarlError
     from mjarl.testing.cases import Case
-    from mjarl.testing.rates import proposal_from_cases
+    from mjarl.testing.proposal import from_cases
 
     found = []
     for path in map(Path, paths):
@@ -62,7 +62,7 @@ def _initial(paths: list[str]) -> object:
     if not found:
         raise MjarlError(f"--cases {' '.join(paths)}: no case files found")
     cases = [Case.load(p) for p in found]
-    return proposal_from_cases([c.lead_accel_mps2 for c in cases], cases[0].spec.control_timestep_s)
+    return from_cases([c.lead_accel_mps2 for c in cases], cases[0].spec.control_timestep_s)
 
 
 def summary(result: object) -> list[str]:

@@ -5,8 +5,11 @@ leads from a tilted member of the family and weigh each by the exact likelihood 
 `LeadModel()` is the nominal model: its defaults are plausibility's constants, and `log_likelihood`
 equals `plausibility.lead_log_likelihood` for it (tests/test_rates.py). A proposal's lead part is
 another `LeadModel` (harder, longer, more frequent hard braking; `mjarl.testing.rates` mixes it with the
-nominal model). `fit_hard_braking` tilts the hard-braking regime and the ordinary regime's spread; the
-time constants and the manoeuvre interval stay nominal.
+nominal model). `fit_tilt` tilts the hard-braking regime and the ordinary regime's manoeuvres (the
+fresh picks, a few a minute): tilting the spread of every 40 ms step instead would spread the weights of
+a 1,500-step episode over many orders of magnitude. The time constants, the manoeuvre interval, the
+ordinary spread and the hard-braking spread (each sets the noise of every step of its regime) stay
+nominal.
 """
 
 from __future__ import annotations
@@ -38,6 +41,10 @@ class LeadModel:
     """Correlation time of the ordinary regime, s."""
     manoeuvre_interval_s: float = nominal.MANOEUVRE_INTERVAL_S
     """Mean time between fresh picks of the acceleration, s."""
+    manoeuvre_mean_mps2: float = 0.0
+    """Mean of an ordinary manoeuvre's fresh pick (and of the pick on leaving hard braking), m/s^2."""
+    manoeuvre_sd_mps2: float = nominal.ORDINARY_ACCEL_SD_MPS2
+    """Its standard deviation, m/s^2 (nominal: the ordinary marginal's, plausibility's model)."""
     hard_braking_rate_per_h: float = nominal.HARD_BRAKING_RATE_PER_H
     """Hard-braking events per hour of driving."""
     hard_braking_duration_s: float = nominal.HARD_BRAKING_DURATION_S
@@ -53,8 +60,10 @@ class LeadModel:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             ok = isinstance(value, (int, float)) and math.isfinite(value)
-            if not ok or (f.name != "hard_braking_mean_mps2" and value <= 0):
-                raise ConfigError(f"LeadModel.{f.name} must be a finite {'number' if f.name == 'hard_braking_mean_mps2' else 'positive number'}, got {value!r}")
+            signed = f.name in ("hard_braking_mean_mps2", "manoeuvre_mean_mps2")
+            if not ok or (not signed and value <= 0):
+                raise ConfigError(f"LeadModel.{f.name} must be a finite {'number' if signed else 'positive number'}, "
+                                  f"got {value!r}")
 
     def terms(self, dt_s: float) -> dict:
         """Per-step probabilities and coefficients at control step `dt_s` (as plausibility's)."""
@@ -67,6 +76,7 @@ class LeadModel:
             "log_trans": np.log(np.array([[1.0 - enter, enter], [leave, 1.0 - leave]])),
             "init_b": enter / (leave + enter),
             "phi": (phi_o, phi_b), "mean": (0.0, self.hard_braking_mean_mps2),
+            "pick": (self.manoeuvre_mean_mps2, self.manoeuvre_sd_mps2),
             "sd": (self.ordinary_sd_mps2, self.hard_braking_sd_mps2),
             "innov": (self.ordinary_sd_mps2 * math.sqrt(1.0 - phi_o**2),
                       self.hard_braking_sd_mps2 * math.sqrt(1.0 - phi_b**2)),
@@ -80,7 +90,7 @@ class LeadModel:
         (phi_o, phi_b), (_, mu_b), (sd_o, sd_b) = m["phi"], m["mean"], m["sd"]
         log_jump, log_stay = math.log(m["jump"]), math.log1p(-m["jump"])
         prev, cur = a[:, :-1], a[:, 1:]
-        fresh_o, fresh_b = _log_normal(cur, 0.0, sd_o), _log_normal(cur, mu_b, sd_b)
+        fresh_o, fresh_b = _log_normal(cur, *m["pick"]), _log_normal(cur, mu_b, sd_b)
         keep_o = np.logaddexp(log_stay + _log_normal(cur, phi_o * prev, m["innov"][0]), log_jump + fresh_o)
         keep_b = np.logaddexp(log_stay + _log_normal(cur, mu_b + phi_b * (prev - mu_b), m["innov"][1]),
                               log_jump + fresh_b)
@@ -103,8 +113,10 @@ class LeadModel:
         regime = (rng.random(episodes) < m["init_b"]).astype(np.int64)
         a = np.empty((episodes, steps))
         a[:, 0] = rng.normal(means[regime], sds[regime])
-        keys = ("entries", "exits", "o_steps", "b_steps", "level", "level_sq", "o_draws", "o_scaled_sq")
+        keys = ("entries", "exits", "o_steps", "b_steps", "level", "level_sq", "picks", "pick_sum", "pick_sq")
+        pick_mean, pick_sd = m["pick"]
         stats = {k: np.zeros(episodes) for k in keys}
+        stats["hard_at_start"] = regime.astype(np.float64)
         for t in range(1, steps):
             u, v, z = rng.random(episodes), rng.random(episodes), rng.standard_normal(episodes)
             new = np.where(regime == 0, u < m["enter"], u >= m["leave"]).astype(np.int64)
@@ -115,38 +127,54 @@ class LeadModel:
             stats["entries"] += entered
             stats["exits"] += (new == 0) & (regime == 1)
             ar = means[new] + phis[new] * (a[:, t - 1] - means[new]) + innovs[new] * z
-            a[:, t] = np.where(fresh, means[new] + sds[new] * z, ar)
+            a[:, t] = np.where(fresh, np.where(new == 0, pick_mean + pick_sd * z, means[1] + sds[1] * z), ar)
             stats["level"] += np.where(entered, a[:, t], 0.0)
             stats["level_sq"] += np.where(entered, a[:, t] ** 2, 0.0)
-            # every ordinary draw is sd_O times a standard normal (a fresh pick; an autoregressive step
-            # scaled by sqrt(1 - phi^2)): what the ordinary spread is refitted from
-            stats["o_draws"] += new == 0
-            stats["o_scaled_sq"] += np.where(new == 0, (sds[0] * z) ** 2, 0.0)
+            picked = fresh & (new == 0)  # an ordinary manoeuvre's pick: what `fit_tilt` refits them from
+            stats["picks"] += picked
+            stats["pick_sum"] += np.where(picked, a[:, t], 0.0)
+            stats["pick_sq"] += np.where(picked, a[:, t] ** 2, 0.0)
             regime = new
         return a, stats
 
 
-def fit_hard_braking(base: LeadModel, stats: dict, weights: np.ndarray, dt_s: float,
-                     min_duration_s: float = 0.5) -> LeadModel:
-    """The cross-entropy update (Rubinstein's): `base` with its hard-braking rate, duration and level
-    refitted by weighted maximum likelihood of the complete data (the sampled regimes) of the episodes
-    with `weights` (elite indicator times likelihood ratio). Without a weighted entry, `base` is kept."""
+ROLES = ("hard_braking", "manoeuvres", "fixed")
+"""What `fit_tilt` may refit: the hard-braking regime's rate, duration and mean level; the ordinary
+manoeuvres' mean, spread and interval (from the episodes without hard braking); nothing ("fixed")."""
+
+
+def fit_tilt(base: LeadModel, stats: dict, weights: np.ndarray, dt_s: float, role: str = "hard_braking",
+             min_duration_s: float = 0.5) -> LeadModel:
+    """The cross-entropy update (Rubinstein's): `base` with the parameters of `role` (`ROLES`) refitted by
+    weighted maximum likelihood of the complete data (the sampled regimes and picks) of the episodes with
+    `weights` (elite indicator times likelihood ratio); the others stay. Without data for them, `base`."""
     w = np.asarray(weights, dtype=np.float64)
+    if role == "fixed":
+        return base
+    if role == "manoeuvres":
+        # only episodes without hard braking: this role is the other way to crash, and a hard brake's
+        # episode says nothing about which manoeuvres make an ordinary deceleration dangerous
+        w = w * ((stats["entries"] == 0) & (stats["hard_at_start"] == 0))
+        picks = float(w @ stats["picks"])
+        if picks <= 0 or not np.isfinite(picks):
+            return base
+        pick_mean = float(w @ stats["pick_sum"]) / picks
+        pick_var = float(w @ stats["pick_sq"]) / picks - pick_mean**2
+        interval = dt_s * float(w @ stats["o_steps"]) / picks
+        return dataclasses.replace(base, manoeuvre_mean_mps2=float(np.clip(pick_mean, -6.0, 2.0)),
+                                   manoeuvre_sd_mps2=float(np.clip(math.sqrt(max(pick_var, 0.0)), 0.1, 3.0)),
+                                   manoeuvre_interval_s=float(np.clip(interval, 1.0, 60.0)))
+    if role != "hard_braking":
+        raise ValueError(f"unknown role {role!r}; use one of {ROLES}")
     entries, exits = float(w @ stats["entries"]), float(w @ stats["exits"])
     if entries <= 0 or not np.isfinite(entries):
         return base
     enter = entries / max(float(w @ stats["o_steps"]), 1.0)
     leave = exits / max(float(w @ stats["b_steps"]), 1.0)
-    mean = float(w @ stats["level"]) / entries
-    var = float(w @ stats["level_sq"]) / entries - mean**2
     duration = dt_s / leave if leave > 0 else 30.0
-    o_draws = float(w @ stats["o_draws"])
-    ordinary_sd = math.sqrt(float(w @ stats["o_scaled_sq"]) / o_draws) if o_draws > 0 else base.ordinary_sd_mps2
     return dataclasses.replace(
         base,
-        ordinary_sd_mps2=float(np.clip(ordinary_sd, 0.1, 3.0)),
         hard_braking_rate_per_h=float(min(enter / dt_s * 3600.0, 0.25 * 3600.0 / dt_s)),
         hard_braking_duration_s=float(np.clip(duration, min_duration_s, 30.0)),
-        hard_braking_mean_mps2=mean,
-        hard_braking_sd_mps2=float(max(math.sqrt(max(var, 0.0)), 0.3)),
+        hard_braking_mean_mps2=float(w @ stats["level"]) / entries,
     )

@@ -21,6 +21,7 @@ from mjarl.episodes.arena import Arena
 from mjarl.sim.spec import TaskSpec
 from mjarl.testing import rate_estimates as est
 from mjarl.testing import rates
+from mjarl.testing.proposal import Proposal, refit
 from mjarl.version import __version__
 
 FORMAT = "mjarl-rate/1"
@@ -58,7 +59,7 @@ class RateResult:
     """Plain Monte Carlo (None if not asked)."""
     importance: Rate | None
     """Importance sampling (None if not asked)."""
-    proposal: rates.Proposal | None
+    proposal: Proposal | None
     """The fitted proposal importance sampling drew from."""
     fit_levels: tuple[float, ...]
     """The cross-entropy levels (danger score of the elite) per fit iteration."""
@@ -133,7 +134,7 @@ class _Arenas:
         return self.by_size[n]
 
 
-def _episodes(config: rates.RateConfig, spec: TaskSpec, phase: int, name: str, proposal: rates.Proposal | None,
+def _episodes(config: rates.RateConfig, spec: TaskSpec, phase: int, name: str, proposal: Proposal | None,
               arenas: _Arenas, chunks: _Chunks, bar: object) -> dict:
     """All chunks of one estimator, each loaded if written before, else simulated and saved."""
     parts = []
@@ -150,25 +151,29 @@ def _episodes(config: rates.RateConfig, spec: TaskSpec, phase: int, name: str, p
 
 
 def _fit(config: rates.RateConfig, spec: TaskSpec, arenas: _Arenas, out: Path | None, bar: object) -> tuple:
-    """The cross-entropy fit of the proposal (each iteration's result saved, so a resume skips it)."""
-    proposal, levels = rates.initial_proposal(config, spec), []
+    """The cross-entropy fit of the proposal, multi-level (Rubinstein 1999): each iteration refits it to
+    the episodes at or below the elite share's danger score, or to the collisions once they are more than
+    the elite share. Each iteration's result is saved, so a resume skips it."""
+    values, p_f = config.frictions(spec)
+    proposal, levels = Proposal.start(p_f, config.defensive_share, config.initial), []
     for k in range(config.fit_iterations):
         path = out / f"fit_{k}.json" if out else None
         if path is not None and path.exists():
             saved = json.loads(path.read_text())
-            proposal, gamma = rates.Proposal.from_json(saved["proposal"]), saved["level"]
+            proposal, gamma = Proposal.from_json(saved["proposal"]), saved["level"]
         else:
             sample = []
             for i, n in enumerate(rates.chunk_sizes(config.fit_episodes, config.worlds)):
                 draws = rates.draw(config, spec, n, rates.chunk_rng(config.seed, 2 + k, i), proposal)
                 sample.append((draws, rates.simulate(arenas.get(n), draws)))
                 bar.update(n)  # type: ignore[attr-defined]
-            draws = rates.Draws(np.concatenate([d.friction_index for d, _ in sample]), None,  # type: ignore[arg-type]
-                                np.zeros((0, 0)), {key: np.concatenate([d.stats[key] for d, _ in sample])
-                                                   for key in sample[0][0].stats},
-                                np.concatenate([d.log_weight for d, _ in sample]))
-            outcome = {"score": np.concatenate([o["score"] for _, o in sample])}
-            proposal, gamma = rates.refit(config, proposal, draws, outcome, spec)
+            score = np.concatenate([o["score"] for _, o in sample])
+            gamma = max(float(np.quantile(score, config.elite)), 0.0)  # never below a collision's score
+            elite = np.where(score <= gamma, np.exp(np.concatenate([d.log_weight for d, _ in sample])), 0.0)
+            stats = {key: np.concatenate([d.stats[key] for d, _ in sample]) for key in sample[0][0].stats}
+            proposal = refit(proposal, elite, np.concatenate([d.log_tilted for d, _ in sample]),
+                             np.concatenate([d.friction_index for d, _ in sample]), stats, values, p_f,
+                             spec.control_timestep_s)
             if path is not None:
                 files.atomic_write_text(path, json.dumps({"proposal": proposal.to_json(), "level": gamma}), within=out)
         levels.append(gamma)

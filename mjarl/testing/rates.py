@@ -30,18 +30,9 @@ from mjarl.errors import ConfigError
 from mjarl.sim import tasks
 from mjarl.sim.core import MAX_WORLDS, EpisodeStart
 from mjarl.sim.spec import TaskSpec
-from mjarl.testing.lead_model import LeadModel, fit_hard_braking
+from mjarl.testing.lead_model import LeadModel
 from mjarl.testing.methods.danger import episode_score
-from mjarl.testing.plausibility import HARD_BRAKING_MPS2
-
-DEFAULT_TILT = LeadModel(hard_braking_rate_per_h=60.0, hard_braking_duration_s=4.0, hard_braking_mean_mps2=-6.0)
-"""The tilted lead of the proposal when no cases are given: one hard brake a minute, 4 s long on average,
-around -6 m/s^2 (the task's limit, where the adversaries' crashing manoeuvres brake)."""
-SMOOTHING = 0.5
-"""Share of a cross-entropy step's fit in the next proposal (the rest stays as it was)."""
-FRICTION_BANDWIDTH = 0.05
-"""Width of the Gaussian kernel that spreads the elite's friction over neighbouring values."""
-
+from mjarl.testing.proposal import DEFAULT_TILT, Proposal
 
 @dataclasses.dataclass(frozen=True)
 class RateConfig:
@@ -72,7 +63,7 @@ class RateConfig:
     elite: float = 0.1
     """Share of a fit iteration's episodes the proposal is refitted to."""
     initial: LeadModel = DEFAULT_TILT
-    """Where the tilted lead starts (`proposal_from_cases` sets it from a run's cases)."""
+    """Where the proposal's hard-braking component starts (`proposal_from_cases` sets it from a run's cases)."""
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -113,29 +104,6 @@ class RateConfig:
 
 
 @dataclasses.dataclass(frozen=True)
-class Proposal:
-    """The importance-sampling proposal: alpha (nominal lead, nominal friction) + (1 - alpha) (tilted lead,
-    tilted friction), one component drawn per episode."""
-
-    lead: LeadModel
-    """The tilted component's lead model."""
-    friction_probs: tuple[float, ...]
-    """The tilted component's friction probabilities, over the config's friction values."""
-    defensive_share: float
-    """alpha, the nominal component's share."""
-
-    def to_json(self) -> dict:
-        """Plain JSON (rate.json's `proposal`)."""
-        return {"lead": dataclasses.asdict(self.lead), "friction_probs": list(self.friction_probs),
-                "defensive_share": self.defensive_share}
-
-    @classmethod
-    def from_json(cls, d: dict) -> Proposal:
-        """The inverse of `to_json`."""
-        return cls(LeadModel(**d["lead"]), tuple(d["friction_probs"]), float(d["defensive_share"]))
-
-
-@dataclasses.dataclass(frozen=True)
 class Draws:
     """Everything an episode draws, for a chunk of episodes."""
 
@@ -149,39 +117,28 @@ class Draws:
     """The lead draws' complete-data statistics (`LeadModel.sample`)."""
     log_weight: np.ndarray
     """log p_nominal / q (0 when drawn from the nominal model)."""
+    log_tilted: np.ndarray
+    """(episodes, components) log-density of each under each tilted component (none when nominal)."""
 
 
 def draw(config: RateConfig, spec: TaskSpec, n: int, rng: np.random.Generator, proposal: Proposal | None) -> Draws:
     """`n` episodes' draws from the nominal model (`proposal` None) or from `proposal`, with their weights."""
     values, p_f = config.frictions(spec)
     steps, dt = spec.episode_steps, spec.control_timestep_s
-    nominal = LeadModel()
     if proposal is None:
         fi = rng.choice(len(values), size=n, p=p_f)
-        lead, stats = nominal.sample(n, steps, dt, rng)
-        log_w = np.zeros(n)
+        lead, stats = LeadModel().sample(n, steps, dt, rng)
+        log_w, log_tilted = np.zeros(n), np.zeros((n, 0))
     else:
-        q_f = np.asarray(proposal.friction_probs)
-        tilted = rng.random(n) >= proposal.defensive_share
-        fi = np.where(tilted, rng.choice(len(values), size=n, p=q_f), rng.choice(len(values), size=n, p=p_f))
-        lead, stats = np.empty((n, steps)), {}
-        for flag, model in ((False, nominal), (True, proposal.lead)):
-            rows = np.flatnonzero(tilted == flag)
-            if len(rows):
-                lead[rows], s = model.sample(len(rows), steps, dt, rng)
-                for key, value in s.items():
-                    stats.setdefault(key, np.zeros(n))[rows] = value
-        with np.errstate(divide="ignore"):  # a friction the tilt gives no probability: log 0, never drawn by it
-            log_p = np.log(p_f[fi]) + nominal.log_likelihood(lead, dt)
-            log_t = np.log(q_f[fi]) + proposal.lead.log_likelihood(lead, dt)
-        alpha = proposal.defensive_share
-        log_w = log_p - np.logaddexp(math.log(alpha) + log_p, math.log1p(-alpha) + log_t)
+        _, fi, lead, stats = proposal.sample(n, steps, dt, rng, p_f)
+        log_p, log_tilted = proposal.log_densities(lead, fi, dt, p_f)
+        log_w = proposal.log_weight(log_p, log_tilted)
     v_lo, v_hi = spec.start_speed_mps
     h, spread = spec.initial_headway_s, spec.initial_headway_spread_s
     speed = rng.uniform(v_lo, v_hi, size=n)
     headway = rng.uniform(h - spread, h + spread, size=n) if spread > 0 else np.full(n, h)
     start = EpisodeStart(friction=values[fi], speed_mps=speed, gap_m=headway * speed)
-    return Draws(fi, start, lead, stats, log_w)
+    return Draws(fi, start, lead, stats, log_w, log_tilted)
 
 
 def simulate(arena: Arena, draws: Draws) -> dict:
@@ -209,54 +166,6 @@ def simulate(arena: Arena, draws: Draws) -> dict:
             break
     return {"collided": hit, "seconds": steps * dt, "metres": metres, "min_headway_s": min_th,
             "impact_speed_mps": impact, "score": episode_score(hit, impact, min_th)}
-
-
-def refit(config: RateConfig, proposal: Proposal, draws: Draws, outcome: dict, spec: TaskSpec) -> tuple[Proposal, float]:
-    """One cross-entropy step: the level gamma (the elite share's score, never below a collision's) and
-    the proposal refitted to the episodes at or below it, each weighted by its likelihood ratio."""
-    score = outcome["score"]
-    gamma = max(float(np.quantile(score, config.elite)), 0.0)
-    w = np.where(score <= gamma, np.exp(draws.log_weight), 0.0)
-    if w.sum() <= 0:
-        return proposal, gamma
-    fitted = fit_hard_braking(proposal.lead, draws.stats, w, spec.control_timestep_s)
-    # CE's smoothed update (de Boer et al. 2005): half the new fit, half the old, so that a few heavy
-    # elite episodes cannot throw the proposal away from what it already found
-    old = dataclasses.asdict(proposal.lead)
-    lead = LeadModel(**{k: SMOOTHING * v + (1 - SMOOTHING) * old[k] for k, v in dataclasses.asdict(fitted).items()})
-    values, p_f = config.frictions(spec)
-    # the elite's friction, each value spread over its neighbours (a road of 0.425 is much like one of
-    # 0.4), then smoothed likewise and mixed with the nominal: a value the elite never drew keeps some
-    kernel = np.exp(-0.5 * ((values[:, None] - values[None, :]) / FRICTION_BANDWIDTH) ** 2)
-    counts = kernel @ np.bincount(draws.friction_index, weights=w, minlength=len(values))
-    fit_f = 0.8 * counts / counts.sum() + 0.2 * p_f
-    q_f = SMOOTHING * fit_f + (1 - SMOOTHING) * np.asarray(proposal.friction_probs)
-    return Proposal(lead, tuple(float(x) for x in q_f / q_f.sum()), proposal.defensive_share), gamma
-
-
-def initial_proposal(config: RateConfig, spec: TaskSpec) -> Proposal:
-    """The proposal the fit starts from: `config.initial`'s lead, the nominal friction."""
-    return Proposal(config.initial, tuple(float(x) for x in config.frictions(spec)[1]), config.defensive_share)
-
-
-def proposal_from_cases(lead_commands: list[np.ndarray], dt_s: float, base: LeadModel = DEFAULT_TILT) -> LeadModel:
-    """A tilted lead model from what the adversaries found: the rate, mean duration, level and spread of the
-    hard braking (commands below plausibility's `HARD_BRAKING_MPS2`) in the cases' lead commands; `base`
-    where the cases brake nowhere hard."""
-    events, hard, seconds = 0, [], 0.0
-    for a in lead_commands:
-        a = np.asarray(a, dtype=np.float64)
-        braking = a < HARD_BRAKING_MPS2
-        events += int(braking[0]) + int(np.sum(braking[1:] & ~braking[:-1]))
-        hard.append(a[braking])
-        seconds += len(a) * dt_s
-    levels = np.concatenate(hard) if hard else np.zeros(0)
-    if events == 0 or seconds <= 0:
-        return base
-    return dataclasses.replace(
-        base, hard_braking_rate_per_h=events / seconds * 3600.0,
-        hard_braking_duration_s=max(len(levels) * dt_s / events, 0.5),
-        hard_braking_mean_mps2=float(levels.mean()), hard_braking_sd_mps2=max(float(levels.std()), 0.3))
 
 
 def chunk_rng(seed: int, phase: int, index: int) -> np.random.Generator:

@@ -1,0 +1,154 @@
+"""The importance-sampling proposal of `mjarl rate`: a defensive mixture of the nominal lead model and
+tilted members of its family, and its cross-entropy fit (docs/rates.md).
+
+q = alpha (nominal lead, nominal friction) + (1 - alpha) sum_k s_k (tilted lead k, tilted friction k).
+The nominal share alpha bounds every weight p / q by 1 / alpha (Hesterberg 1995, "Weighted average
+importance sampling and defensive mixture distributions"). A follower has more than one way to crash
+behind a naturalistic lead (a long hard brake; a sustained ordinary deceleration it brakes too weakly
+for), and one tilted model cannot aim at both: the default proposal has one component per way, and the
+fit is the mixture cross-entropy method (Kurtz and Song 2013): each elite episode counts towards each
+component in proportion to that component's density of it, and each component refits the parameters of
+its own mechanism only (its role), so that both mechanisms keep a component.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from mjarl.testing.lead_model import LeadModel, fit_tilt
+from mjarl.testing.plausibility import HARD_BRAKING_MPS2
+
+DEFAULT_TILT = LeadModel(hard_braking_rate_per_h=60.0, hard_braking_duration_s=4.0, hard_braking_mean_mps2=-6.0)
+"""The hard-braking component the fit starts from when no cases are given: one hard brake a minute, 4 s
+long on average, around -6 m/s^2 (the task's limit, where the adversaries' crashing manoeuvres brake)."""
+MANOEUVRE_TILT = LeadModel(manoeuvre_mean_mps2=-0.5, manoeuvre_sd_mps2=0.8, manoeuvre_interval_s=10.0)
+"""The ordinary-driving component it starts from: nominal hard braking, ordinary manoeuvres that pick
+decelerations more often and further (mean -0.5, sd 0.8 m/s^2, every 10 s, against 0, 0.49 and 15 s)."""
+SMOOTHING = 0.5
+"""Share of a cross-entropy step's fit in the next proposal (the rest stays as it was; de Boer et al.
+2005): a few heavy elite episodes cannot throw the proposal away from what it already found."""
+FRICTION_BANDWIDTH = 0.05
+"""Width of the Gaussian kernel that spreads the elite's friction over neighbouring values."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Proposal:
+    """A defensive mixture; one component is drawn per episode, its lead and its friction together."""
+
+    leads: tuple[LeadModel, ...]
+    """The tilted components' lead models."""
+    friction_probs: tuple[tuple[float, ...], ...]
+    """Each tilted component's friction probabilities, over the config's friction values."""
+    shares: tuple[float, ...]
+    """The tilted components' shares among themselves (sum 1)."""
+    defensive_share: float
+    """alpha, the nominal component's share of the whole."""
+    roles: tuple[str, ...] = ("hard_braking",)
+    """What each tilted component's fit refits (`mjarl.testing.lead_model.ROLES`)."""
+
+    @classmethod
+    def start(cls, p_f: np.ndarray, alpha: float, hard_braking: LeadModel = DEFAULT_TILT) -> Proposal:
+        """The fit's start: the hard-braking and the manoeuvre components, half each, nominal friction."""
+        f = tuple(float(x) for x in p_f)
+        return cls((hard_braking, MANOEUVRE_TILT), (f, f), (0.5, 0.5), alpha, ("hard_braking", "manoeuvres"))
+
+    def to_json(self) -> dict:
+        """Plain JSON (result.json's and fit_K.json's `proposal`)."""
+        return {"leads": [dataclasses.asdict(m) for m in self.leads], "friction_probs": [list(f) for f in
+                self.friction_probs], "shares": list(self.shares), "defensive_share": self.defensive_share,
+                "roles": list(self.roles)}
+
+    @classmethod
+    def from_json(cls, d: dict) -> Proposal:
+        """The inverse of `to_json`."""
+        return cls(tuple(LeadModel(**m) for m in d["leads"]), tuple(tuple(f) for f in d["friction_probs"]),
+                   tuple(d["shares"]), float(d["defensive_share"]), tuple(d["roles"]))
+
+    def sample(self, n: int, steps: int, dt_s: float, rng: np.random.Generator,
+               p_f: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Per episode: its component (-1 nominal, k tilted), friction index, lead commands (n, steps) and
+        complete-data statistics."""
+        k = len(self.leads)
+        probs = np.r_[self.defensive_share, (1 - self.defensive_share) * np.asarray(self.shares)]
+        component = rng.choice(k + 1, size=n, p=probs / probs.sum()) - 1
+        fi = np.zeros(n, dtype=np.int64)
+        lead, stats = np.empty((n, steps)), {}
+        for c in range(-1, k):
+            rows = np.flatnonzero(component == c)
+            if not len(rows):
+                continue
+            f = p_f if c < 0 else np.asarray(self.friction_probs[c])
+            fi[rows] = rng.choice(len(f), size=len(rows), p=f)
+            lead[rows], s = (LeadModel() if c < 0 else self.leads[c]).sample(len(rows), steps, dt_s, rng)
+            for key, value in s.items():
+                stats.setdefault(key, np.zeros(n))[rows] = value
+        return component, fi, lead, stats
+
+    def log_densities(self, lead: np.ndarray, fi: np.ndarray, dt_s: float,
+                      p_f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """log p (nominal) and log q_k (each tilted component) of each episode's friction and lead."""
+        with np.errstate(divide="ignore"):  # a friction a component gives no probability: log 0
+            log_p = np.log(p_f[fi]) + LeadModel().log_likelihood(lead, dt_s)
+            tilted = [np.log(np.asarray(f)[fi]) + m.log_likelihood(lead, dt_s)
+                      for m, f in zip(self.leads, self.friction_probs, strict=True)]
+        return log_p, np.stack(tilted, axis=1)
+
+    def log_weight(self, log_p: np.ndarray, log_tilted: np.ndarray) -> np.ndarray:
+        """log p / q: the exact likelihood ratio of each episode."""
+        a = self.defensive_share
+        with np.errstate(divide="ignore"):
+            parts = np.c_[math.log(a) + log_p, math.log1p(-a) + np.log(np.asarray(self.shares)) + log_tilted]
+        return log_p - np.logaddexp.reduce(parts, axis=1)
+
+
+def refit(proposal: Proposal, elite_weight: np.ndarray, log_tilted: np.ndarray, friction_index: np.ndarray,
+          stats: dict, values: np.ndarray, p_f: np.ndarray, dt_s: float) -> Proposal:
+    """One mixture cross-entropy step: each tilted component refitted (`fit_tilt` of its role, and its friction) to the
+    elite episodes, `elite_weight` (elite indicator times likelihood ratio) times the component's
+    responsibility for each, every update smoothed by `SMOOTHING`; the shares stay as they are."""
+    with np.errstate(divide="ignore"):
+        logr = np.log(np.asarray(proposal.shares)) + log_tilted
+    resp = np.exp(logr - np.logaddexp.reduce(logr, axis=1, keepdims=True))
+    resp = np.where(np.isfinite(resp), resp, 0.0)
+    kernel = np.exp(-0.5 * ((values[:, None] - values[None, :]) / FRICTION_BANDWIDTH) ** 2)
+    leads, frictions = [], []
+    for k, (model, old_f) in enumerate(zip(proposal.leads, proposal.friction_probs, strict=True)):
+        w = elite_weight * resp[:, k]
+        if w.sum() <= 0:
+            leads.append(model)
+            frictions.append(old_f)
+            continue
+        fitted = dataclasses.asdict(fit_tilt(model, stats, w, dt_s, proposal.roles[k]))
+        old = dataclasses.asdict(model)
+        leads.append(LeadModel(**{key: SMOOTHING * v + (1 - SMOOTHING) * old[key] for key, v in fitted.items()}))
+        # the elite's friction, each value spread over its neighbours (a road of 0.425 is much like one of
+        # 0.4), mixed with the nominal: a value the elite never drew keeps some probability
+        counts = kernel @ np.bincount(friction_index, weights=w, minlength=len(values))
+        q_f = SMOOTHING * (0.8 * counts / counts.sum() + 0.2 * p_f) + (1 - SMOOTHING) * np.asarray(old_f)
+        frictions.append(tuple(float(x) for x in q_f / q_f.sum()))
+    # The shares stay: the cross-entropy update of a share follows the elite's mass, which starves the
+    # rarer mechanism, and the rarer one's few heavy episodes are what the estimate's variance is made of
+    # (measured on the validation follower, docs/rates.md).
+    return Proposal(tuple(leads), tuple(frictions), proposal.shares, proposal.defensive_share, proposal.roles)
+
+
+def from_cases(lead_commands: list[np.ndarray], dt_s: float, base: LeadModel = DEFAULT_TILT) -> LeadModel:
+    """A hard-braking component from what the adversaries found: the rate, mean duration and level of the
+    hard braking (commands below plausibility's `HARD_BRAKING_MPS2`) in the cases' lead commands; `base`
+    where the cases brake nowhere hard."""
+    events, hard, seconds = 0, [], 0.0
+    for a in lead_commands:
+        a = np.asarray(a, dtype=np.float64)
+        braking = a < HARD_BRAKING_MPS2
+        events += int(braking[0]) + int(np.sum(braking[1:] & ~braking[:-1]))
+        hard.append(a[braking])
+        seconds += len(a) * dt_s
+    levels = np.concatenate(hard) if hard else np.zeros(0)
+    if events == 0 or seconds <= 0:
+        return base
+    return dataclasses.replace(base, hard_braking_rate_per_h=events / seconds * 3600.0,
+                               hard_braking_duration_s=max(len(levels) * dt_s / events, 0.5),
+                               hard_braking_mean_mps2=float(levels.mean()))
