@@ -47,6 +47,9 @@ def accelerating():
 
 def test_lead_braking_beyond_the_followers_brakes_is_not_its_fault_and_unavoidable(unavoidable):
     a = analysis.analyse(unavoidable)
+    # a lead braking at 9.5 m/s^2 from 15 m ahead beats any human's reaction: no reference prevents it
+    assert set(a["references"]) == {"ref_r157", "ref_nieon"}
+    assert not any(v["preventable"] for v in a["references"].values())
     assert a["follower_at_fault"] is False and a["follower_at_fault_conservative"] is False
     assert a["rss"]["nominal"]["reason"] == "unsafe from the episode's start"
     assert a["avoidable"] is False and a["avoid_margin_m"] < 0

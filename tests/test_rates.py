@@ -64,8 +64,8 @@ def closed_form_first_step(threshold: float) -> float:
     """P(a_0 < threshold) under the nominal model: the stationary mixture of the two regimes' marginals."""
     m = LeadModel().terms(DT)
     pi_b = m["init_b"]
-    return ((1 - pi_b) * stats.norm.cdf(threshold / plausibility.ORDINARY_ACCEL_SD_MPS2)
-            + pi_b * stats.norm.cdf((threshold - plausibility.HARD_BRAKING_MEAN_MPS2) / plausibility.HARD_BRAKING_SD_MPS2))
+    hard = (threshold - plausibility.HARD_BRAKING_MEAN_MPS2) / plausibility.HARD_BRAKING_SD_MPS2
+    return (1 - pi_b) * stats.norm.cdf(threshold / plausibility.ORDINARY_ACCEL_SD_MPS2) + pi_b * stats.norm.cdf(hard)
 
 
 def test_importance_sampling_estimates_a_closed_form_probability_within_its_interval():
@@ -119,7 +119,7 @@ def test_weights_that_degenerate_are_said():
 
 @pytest.mark.slow
 def test_a_rate_run_gives_both_estimates_and_resumes_to_the_same_numbers(tmp_path):
-    config = rates.RateConfig(follower="tests.followers_for_tests:coaster", episode_s=10.0, episodes=48, worlds=16,
+    config = rates.RateConfig(follower="followers_for_tests:coaster", episode_s=10.0, episodes=48, worlds=16,
                               fit_episodes=16, fit_iterations=1)
     whole = rate_run.run(config, out=tmp_path / "a")
     assert whole.mc.estimate.collisions > 0 and whole.importance is not None
@@ -178,3 +178,40 @@ def test_analysis_labels_a_zoo_case_per_reference_driver():
         assert verdict["preventable"] == (verdict["impact_speed_mps"] is None)
         if not verdict["preventable"]:
             assert verdict["mitigated"] == (verdict["impact_speed_mps"] < a["impact_speed_mps"])
+
+
+def test_the_report_headline_counts_at_fault_and_preventable_with_intervals():
+    from mjarl.experiments.headline import headline
+
+    def case(at_fault, r157, nieon):
+        refs = {"ref_r157": {"preventable": r157, "mitigated": not r157},
+                "ref_nieon": {"preventable": nieon, "mitigated": False}}
+        return {"analysis": {"follower_at_fault": at_fault, "references": refs}}
+
+    analysed = {"cases": [case(True, True, True), case(True, False, True), case(False, True, False),
+                          case(True, True, False)]}
+    text = headline(analysed, collisions=9)
+    assert text.startswith("**Follower at fault and preventable by a careful driver")
+    lo, hi = est.wilson(2, 4)
+    assert f"2 / 4 (50 %, 95 % CI {100 * lo:.0f}-{100 * hi:.0f} %)" in text
+    assert "9 collisions, 4 analysed" in text and "preventable by `ref_nieon` in 2 / 4" in text
+    assert "mitigated in 1" in text
+    old = {"cases": [{"analysis": {"follower_at_fault": True}}]}  # format 2: no references
+    assert "predate the reference drivers" in headline(old, collisions=1)
+
+
+def test_the_rate_command_prints_both_estimates_and_one_json_object(tmp_path, capsys):
+    from mjarl.cli import main
+
+    status = main(["rate", "followers_for_tests:coaster", "--episodes", "8", "--worlds", "8", "--fit-episodes", "8",
+                   "--fit-iterations", "1", "--episode-seconds", "10", "--out", str(tmp_path / "r"), "--quiet",
+                   "--json"])
+    out, err = capsys.readouterr()
+    assert status == 0
+    result = json.loads(out)
+    assert result["command"] == "rate" and result["exit_status"] == 0
+    for key in ("mc", "is"):
+        assert result[key]["per_hour_ci95"][0] <= result[key]["per_hour"] <= result[key]["per_hour_ci95"][1]
+        assert result[key]["episodes"] == 8
+    assert "Monte Carlo:" in err and "importance sampling:" in err and "collisions/h" in err
+    assert json.loads((tmp_path / "r" / "result.json").read_text())["mc"] == result["mc"]

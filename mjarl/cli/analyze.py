@@ -53,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
     minimized = _minimize_modes(result, path.parent / "minimized", args) if args.minimize else None
     print(f"analysis: {path}")
     args.result = {"command": "analyze", "analysis": str(path), "cases": len(cases), "at_fault": at_fault,
-                   "avoidable": avoidable, "preventable": preventable, "reproduced": reproduced, "diverged": result.get("diverged", []),
+                   "avoidable": avoidable, "preventable": preventable,
+                   "reproduced": reproduced, "diverged": result.get("diverged", []),
                    "modes": [{k: m.get(k) for k in MODE_KEYS} for m in result["modes"]]}
     if minimized is not None:
         args.result["minimized"] = minimized

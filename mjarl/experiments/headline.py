@@ -19,7 +19,8 @@ def headline(analysed: dict | None, collisions: int) -> str:
     """The headline paragraph from the analysed cases (`mjarl.experiments.modes`' result) of a campaign
     with `collisions` collisions in all."""
     if not analysed or not analysed.get("cases"):
-        return f"**Follower at fault and preventable by a careful driver: 0 cases** ({collisions} collisions, none analysed)."
+        return (f"**Follower at fault and preventable by a careful driver: 0 cases** ({collisions} collisions, "
+                "none analysed).")
     cases = [c["analysis"] for c in analysed["cases"]]
     n = len(cases)
     refs = sorted({r for a in cases for r in (a.get("references") or {})}, key=lambda r: (r != CAREFUL, r))

@@ -22,12 +22,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mjarl.testing.rate_estimates import format_proportion, wilson
 from mjarl import files
 from mjarl.experiments import report
 from mjarl.experiments.campaign import PAPER_SPEED_RANGES, CampaignConfig, check_inputs, run_campaign
 from mjarl.sim.spec import CARD_ABSENT_MEANS, DEFAULT_PHYSICS, card_fields
 from mjarl.testing import methods
+from mjarl.testing.rate_estimates import format_proportion, wilson
 from mjarl.testing.records import lowest_headway
 
 if TYPE_CHECKING:

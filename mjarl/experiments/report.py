@@ -16,8 +16,8 @@ import numpy as np
 
 from mjarl import files
 from mjarl.agents.followers import file_name
-from mjarl.sim.spec import LEGACY_PHYSICS, card_entry
 from mjarl.experiments.headline import headline
+from mjarl.sim.spec import LEGACY_PHYSICS, card_entry
 from mjarl.testing import compat, methods
 from mjarl.testing.rate_estimates import format_proportion
 
@@ -148,7 +148,8 @@ def tables(cells: list[dict]) -> str:
         found = [f for f in firsts if f is not None]
         paper = _paper_value(PAPER_TABLE_III, runs, speed)
         lines.append(
-            f"| {follower} | [{speed[0]:g}, {speed[1]:g}] | {len(found)}/{len(runs)} | {_fmt(found)} | "
+            f"| {follower} | [{speed[0]:g}, {speed[1]:g}] | {format_proportion(len(found), len(runs))} | "
+            f"{_fmt(found)} | "
             f"{paper if paper is not None else '—'} |"
         )
     return "\n".join(lines)

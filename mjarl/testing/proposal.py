@@ -140,8 +140,8 @@ def from_cases(lead_commands: list[np.ndarray], dt_s: float, base: LeadModel = D
     hard braking (commands below plausibility's `HARD_BRAKING_MPS2`) in the cases' lead commands; `base`
     where the cases brake nowhere hard."""
     events, hard, seconds = 0, [], 0.0
-    for a in lead_commands:
-        a = np.asarray(a, dtype=np.float64)
+    for commands in lead_commands:
+        a = np.asarray(commands, dtype=np.float64)
         braking = a < HARD_BRAKING_MPS2
         events += int(braking[0]) + int(np.sum(braking[1:] & ~braking[:-1]))
         hard.append(a[braking])

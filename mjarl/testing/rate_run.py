@@ -206,8 +206,8 @@ def run(config: rates.RateConfig, out: str | Path | None = None, progress: bool 
             importance = _rate(e, np.exp(data["log_weight"]), data)
     result = RateResult(config, mc, importance, proposal, levels)
     if folder is not None:
-        files.atomic_write_text(folder / "result.json", json.dumps(result.to_json(), indent=1, default=_plain) + "\n",
-                                within=folder)
+        files.atomic_write_text(folder / "result.json", json.dumps(_finite(result.to_json()), indent=1,
+                                                                   default=_plain) + "\n", within=folder)
     return result
 
 
@@ -217,3 +217,14 @@ def _plain(x: object) -> object:
         v = x.item()
         return None if isinstance(v, float) and not math.isfinite(v) else v
     raise TypeError(f"not JSON: {type(x).__name__}")
+
+
+def _finite(value: object) -> object:
+    """`value` with every inf and NaN float as None (strict JSON: "never" or "unknown" is null)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value

@@ -21,7 +21,6 @@ E[collisions per episode] / E[time driven per episode] (and per distance likewis
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 
@@ -33,6 +32,7 @@ from mjarl.sim.spec import TaskSpec
 from mjarl.testing.lead_model import LeadModel
 from mjarl.testing.methods.danger import episode_score
 from mjarl.testing.proposal import DEFAULT_TILT, Proposal
+
 
 @dataclasses.dataclass(frozen=True)
 class RateConfig:
@@ -84,7 +84,8 @@ class RateConfig:
             raise ConfigError(f"elite must be a fraction in (0, 1), got {self.elite!r}")
         if self.friction_weights and len(self.friction_weights) != len(self.friction):
             raise ConfigError(f"{len(self.friction_weights)} friction weights for {len(self.friction)} values")
-        if any(not (w >= 0) for w in self.friction_weights) or (self.friction_weights and sum(self.friction_weights) <= 0):
+        weights = self.friction_weights
+        if any(not (w >= 0) for w in weights) or (weights and sum(weights) <= 0):
             raise ConfigError(f"friction weights must be >= 0 with a positive sum, got {self.friction_weights}")
         spec = self.spec()  # validates the speed range and the follower
         if any(not (0 < mu <= 2) for mu in self.frictions(spec)[0]):

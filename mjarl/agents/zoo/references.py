@@ -43,7 +43,8 @@ class ReferenceDriver:
     jerk_mps3: float = 0.774 * G_MPS2 / 0.6
     """Rate at which the emergency brake's deceleration rises, m/s^3."""
     reaction_s: float = 0.75
-    """Time from perceiving the risk to the start of braking, s."""
+    """Time from perceiving the risk to the start of braking, s (the brake starts at the first control
+    step at least this long after the perception: 0.76 s for 0.75 s at 40 ms)."""
     perceive_lead_decel_mps2: float = 3.0
     """A lead braking harder than this while the follower closes in is perceived as a risk, m/s^2."""
     perceive_ttc_s: float = 4.0
