@@ -215,3 +215,19 @@ def test_the_rate_command_prints_both_estimates_and_one_json_object(tmp_path, ca
         assert result[key]["episodes"] == 8
     assert "Monte Carlo:" in err and "importance sampling:" in err and "collisions/h" in err
     assert json.loads((tmp_path / "r" / "result.json").read_text())["mc"] == result["mc"]
+
+
+def test_the_proposal_starts_from_the_hard_braking_the_adversaries_found():
+    from mjarl.cli.rate import _initial
+    from mjarl.testing.proposal import from_cases
+
+    a = np.zeros(500)  # 20 s with two brakes: 1 s at -6 and 2 s at -4 m/s^2
+    a[100:125], a[300:350] = -6.0, -4.0
+    model = from_cases([a], DT)
+    assert model.hard_braking_rate_per_h == pytest.approx(2 / 20 * 3600)
+    assert model.hard_braking_duration_s == pytest.approx(1.5)
+    assert model.hard_braking_mean_mps2 == pytest.approx((25 * -6 + 50 * -4) / 75)
+    assert from_cases([np.zeros(100)], DT) == DEFAULT_TILT  # no hard braking: the default
+    fitted = _initial([str(DATA / "zoo_cases_abs_40ms")])  # a folder of the zoo's committed cases
+    assert fitted.hard_braking_mean_mps2 < plausibility.HARD_BRAKING_MPS2
+    assert fitted.hard_braking_rate_per_h > LeadModel().hard_braking_rate_per_h

@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _initial(paths: list[str]) -> object:
-    """The tilted lead fitted to the hard braking of the cases in `paths` (files or run folders)."""
+    """The hard-braking component fitted to the cases in `paths` (case files, run folders, case folders)."""
     from pathlib import Path
 
     from mjarl.errors import MjarlError
@@ -58,7 +58,8 @@ def _initial(paths: list[str]) -> object:
 
     found = []
     for path in map(Path, paths):
-        found += sorted((path / "cases").glob("*.json")) if path.is_dir() else [path]
+        folder = path / "cases" if (path / "cases").is_dir() else path  # a run folder or a folder of cases
+        found += sorted(folder.glob("*.json")) if path.is_dir() else [path]
     if not found:
         raise MjarlError(f"--cases {' '.join(paths)}: no case files found")
     cases = [Case.load(p) for p in found]

@@ -3,13 +3,12 @@ dataclass, batched sampling and an exact, batched log-likelihood, so that import
 leads from a tilted member of the family and weigh each by the exact likelihood ratio.
 
 `LeadModel()` is the nominal model: its defaults are plausibility's constants, and `log_likelihood`
-equals `plausibility.lead_log_likelihood` for it (tests/test_rates.py). A proposal's lead part is
-another `LeadModel` (harder, longer, more frequent hard braking; `mjarl.testing.rates` mixes it with the
-nominal model). `fit_tilt` tilts the hard-braking regime and the ordinary regime's manoeuvres (the
-fresh picks, a few a minute): tilting the spread of every 40 ms step instead would spread the weights of
-a 1,500-step episode over many orders of magnitude. The time constants, the manoeuvre interval, the
-ordinary spread and the hard-braking spread (each sets the noise of every step of its regime) stay
-nominal.
+equals `plausibility.lead_log_likelihood` for it (tests/test_rates.py). A proposal's components are other
+members (`mjarl.testing.proposal` mixes them with the nominal model). `fit_tilt` refits either the
+hard-braking regime (rate, duration, mean level) or the ordinary manoeuvres (the fresh picks, a few a
+minute: their mean, spread and interval). The per-step spreads (the ordinary and the hard-braking
+regime's, each the noise of every step of its regime) and the time constants stay nominal: tilting a
+per-step spread would spread the weights of a 1,500-step episode over orders of magnitude.
 """
 
 from __future__ import annotations
@@ -105,8 +104,8 @@ class LeadModel:
 
     def sample(self, episodes: int, steps: int, dt_s: float, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
         """`episodes` x `steps` lead accelerations, m/s^2, drawn from the model, and the complete-data
-        statistics of each row (hard-braking entries, exits, steps in each regime, entry levels), which
-        `fit_hard_braking` refits the hard-braking regime from."""
+        statistics of each row (hard-braking entries, exits, steps in each regime, entry levels, the
+        ordinary manoeuvres' picks, whether it starts braking hard), which `fit_tilt` refits from."""
         m = self.terms(dt_s)
         means, sds = np.array(m["mean"]), np.array(m["sd"])
         phis, innovs = np.array(m["phi"]), np.array(m["innov"])

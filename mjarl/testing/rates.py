@@ -8,14 +8,14 @@ test drives. Episodes restart after a collision, so by the renewal-reward theore
 E[collisions per episode] / E[time driven per episode] (and per distance likewise).
 
 - **Plain Monte Carlo** (`mc`) draws everything from the nominal model.
-- **Importance sampling** (`is`) draws from a proposal q = alpha nominal + (1 - alpha) tilted: a defensive
-  mixture (Hesterberg 1995), so that every weight p / q is at most 1 / alpha. The tilted component is a
-  `LeadModel` with more, longer and harder hard-braking events and a tilted friction distribution. It starts
-  from what the adversaries found (the hard braking of a run's cases, `proposal_from_cases`) or from a
-  documented default, and is refined by the multi-level cross-entropy method (Rubinstein 1999) on the
-  episodes' danger score (least headway, a collision below any). Each episode's weight is the exact ratio
-  of the nominal to the proposal density of its friction and lead commands (`LeadModel.log_likelihood`:
-  the forward algorithm over the hidden regimes; the start is drawn alike by both).
+- **Importance sampling** (`is`) draws from a defensive mixture of the nominal model and tilted members
+  of its family (`mjarl.testing.proposal`): every weight p / q is at most 1 / alpha. Its hard-braking
+  component starts from what the adversaries found (the hard braking of a run's cases,
+  `mjarl.testing.proposal.from_cases`) or from a documented default, and the mixture is refined by the
+  multi-level cross-entropy method (Rubinstein 1999) on the episodes' danger score (least headway, a
+  collision below any). Each episode's weight is the exact ratio of the nominal to the proposal density
+  of its friction and lead commands (`LeadModel.log_likelihood`: the forward algorithm over the hidden
+  regimes); the start is drawn alike by both, so it does not enter the ratio.
 """
 
 from __future__ import annotations
