@@ -26,6 +26,7 @@ def register(subparsers: common.Subparsers) -> None:
     options.add(p, AttackConfig, "actor_lr")
     common.add_method_set(p)
     common.add_physics(p)
+    common.add_specs(p)
     p.add_argument("--rerun", action="store_true", help="write DIR/rerun/episode_N.rrd for every collision episode")
     p.add_argument("--rerun-every", type=int, default=0, metavar="K", help="with --rerun, also every K-th episode")
     p.add_argument("--out", required=True, help="run folder; rerunning with it resumes (or, asked for more "
@@ -46,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.rerun_every < 0:
         raise MjarlError(f"--rerun-every must be a non-negative integer, got {args.rerun_every}")
-    config = options.config_from(AttackConfig, args, settings=_own_settings(args.adversary, args.method_set))
+    config = options.config_from(AttackConfig, args, settings=_own_settings(args.adversary, args.method_set),
+                                 requirements=common.requirements_of(args))
     options.confirm_duration(config.episodes * config.episode_s / 3600.0, args.yes,
                              f"--episodes {config.episodes} of {config.episode_s:g} s")
     with StopSignals() as stop:  # from the start: a signal while the arena is built stops at the first collect
@@ -62,10 +64,18 @@ def run(args: argparse.Namespace) -> int:
     print(f"{config.adversary} vs {attack.follower_name}, lead speed range [{lo:g}, {hi:g}] m/s: {len(rows)} "
           f"episodes, {len(hits)} collisions"
           + (f", first in episode {min(hits)}" if hits else "") + headway_text(rows) + follower_trouble(args.result)
+          + violation_text(args.result)
           + f"; rows in {args.out}/episodes.csv, cases in {args.out}/cases/")
     if args.fail_on_collision and args.result["follower_failures"]:
         return 4  # a follower that returned NaN or inf failed, whether or not something also collided
-    return 1 if hits and args.fail_on_collision else 0
+    return 1 if (hits or args.result.get("violation_episodes")) and args.fail_on_collision else 0
+
+
+def violation_text(result: dict) -> str:
+    """", requirement NAME: K of N violated (lowest robustness R, episode E)" per requirement of a run."""
+    return "".join(f"; {name}: {r['violations']} violated (lowest robustness {r['lowest']:.4g}, episode "
+                   f"{r['lowest_episode']})" for name, r in result.get("requirements", {}).items()
+                   if r['lowest'] is not None)
 
 
 def _own_settings(adversary: str, items: list[str] | None) -> dict[str, object]:

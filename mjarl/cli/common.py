@@ -62,6 +62,23 @@ def _methods() -> ModuleType:
 
 # --- option groups -------------------------------------------------------------------------------------
 
+def add_specs(p: argparse.ArgumentParser) -> None:
+    """--spec FORMULA and --spec-file R.toml (repeatable): the STL requirements (docs/requirements.md)."""
+    p.add_argument("--spec", action="append", metavar="FORMULA", help="an STL requirement (repeatable): a "
+                   "formula such as \"G[5,60](t_h >= 1.9)\" (named spec1, spec2, ...), NAME=FORMULA, or a "
+                   "library name (no_collision, iso15622_time_gap, r157_t_front, ttc_floor, paper_headway); "
+                   "an episode whose robustness is negative is a case (docs/requirements.md)")
+    p.add_argument("--spec-file", action="append", metavar="R.toml", help="requirements from a TOML file of "
+                   "[requirement.NAME] tables (formula = \"...\", or use = \"LIBRARY_NAME\"); repeatable")
+
+
+def requirements_of(args: argparse.Namespace) -> tuple:
+    """The requirements `--spec` and `--spec-file` give (`mjarl.testing.requirements.collect`)."""
+    from mjarl.testing.requirements import collect
+
+    return collect(getattr(args, "spec", None), getattr(args, "spec_file", None))
+
+
 def add_json(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true",
                    help="print one JSON object on stdout (the run's numbers, README: Machine-readable output); "

@@ -14,11 +14,13 @@ def register(subparsers: common.Subparsers) -> None:
 
     p = subparsers.add_parser(
         "gate", help="a CI gate: replay a case corpus against a follower, attack it for a budget; exit 1 on any "
-        "collision, 4 if the follower fails", description="Replay every case of --cases against FOLLOWER (a "
-        "collision fails the case), then attack it for --episodes (any collision fails the attack). Exit status: 0 "
-        "nothing collided, 1 something did, 4 the follower failed (raised, NaN or inf, wrong shape), 2 bad input. "
+        "collision or --spec violation, 4 if the follower fails", description="Replay every case of --cases "
+        "against FOLLOWER (a collision fails the case), then attack it for --episodes (any collision fails the "
+        "attack). Exit status: 0 nothing collided or broke a requirement, 1 something did, 4 the follower "
+        "failed (raised, NaN or inf, wrong shape), 2 bad input. "
         "--junit writes JUnit XML: one testcase per case and one for the attack, <failure> for a collision, "
-        "<error> for a follower that failed.")
+        "<error> for a follower that failed. --spec/--spec-file add one testcase per requirement, failed by any "
+        "episode of negative robustness, its <properties> carrying the actual and the required value.")
     p.add_argument("follower", metavar="FOLLOWER", help="the follower under test (as attack's --follower)")
     p.add_argument("--cases", nargs="+", metavar="PATH",
                    help="case files, or folders of them (*.json, searched recursively)")
@@ -29,6 +31,7 @@ def register(subparsers: common.Subparsers) -> None:
     common.add_episode_seconds(p, GateConfig)
     common.add_friction(p, GateConfig)
     options.add(p, GateConfig, "seed")
+    common.add_specs(p)
     p.add_argument("--junit", metavar="PATH.xml", help="write JUnit XML for the CI system")
     p.add_argument("--out", metavar="DIR", help="keep the attack's run folder (its cases) here; default: a "
                    "temporary folder, removed")
@@ -47,7 +50,8 @@ def run(args: argparse.Namespace) -> int:
     if args.junit and not Path(args.junit).resolve().parent.is_dir():
         raise MjarlError(f"--junit {args.junit}: its folder does not exist")
     try:
-        config = options.config_from(GateConfig, args, cases=tuple(args.cases or ()))
+        config = options.config_from(GateConfig, args, cases=tuple(args.cases or ()),
+                                     requirements=common.requirements_of(args))
         common.trust_named(args.follower)
         with StopSignals() as stop:
             result = run_gate(config, out=args.out, trust=args.trust_follower, progress=not args.quiet,
@@ -67,9 +71,15 @@ def run(args: argparse.Namespace) -> int:
               f"{attack['lowest_min_headway_episode']})" if attack and attack["lowest_min_headway_s"] is not None
               else "")
     failed = f", the follower failed in {result.errors}" if result.errors else ""
+    what = "failed (a collision or a requirement)" if config_has_requirements(args) else "collided"
     print(f"gate {args.follower}: {'passed' if result.passed else 'FAILED'}, {result.failures} of "
-          f"{len(result.checks)} checks collided{failed}{lowest}")
+          f"{len(result.checks)} checks {what}{failed}{lowest}")
     if args.junit:
         print(f"junit: {files.atomic_write_text(Path(args.junit), result.junit_xml())}")
     args.result = {"command": "gate", **result.as_dict(), "junit": args.junit}
     return result.exit_status
+
+
+def config_has_requirements(args: argparse.Namespace) -> bool:
+    """Whether the gate was given requirements (--spec or --spec-file)."""
+    return bool(getattr(args, "spec", None) or getattr(args, "spec_file", None))

@@ -27,6 +27,7 @@ from mjarl.errors import ConfigError
 from mjarl.testing import compat
 from mjarl.testing.analysis import CaseDiverged, analyse
 from mjarl.testing.case_file import FORMAT as CASE_FORMAT
+from mjarl.testing.case_file import FORMATS as CASE_FORMATS
 from mjarl.testing.cases import Case, CaseError
 from mjarl.workers import bound_jobs, die_with_parent
 
@@ -73,7 +74,7 @@ def find_cases(path: Path) -> list[Path]:
             continue
         with open(p, "rb") as f:
             head = f.read(64)
-        if f'"format": "{CASE_FORMAT}"'.encode() in head:
+        if any(f'"format": "{f}"'.encode() in head for f in CASE_FORMATS):
             found.append(p)
     if not found:
         raise NoCases(f"{str(path)!r} holds no collision cases ({CASE_FORMAT} files): nothing to analyse")

@@ -25,7 +25,24 @@ def attack_result(config: AttackConfig, follower: str, out: str | Path, rows: li
             "lowest_min_headway_s": lowest, "lowest_min_headway_episode": at,
             **follower_trouble(rows),
             "episodes_csv": str(Path(out) / "episodes.csv"),
-            "cases": sorted(str(c) for c in cases.glob("episode_*.json")) if cases.is_dir() else []}
+            "cases": sorted(str(c) for c in cases.glob("episode_*.json")) if cases.is_dir() else [],
+            **requirement_counts(config.requirements, rows)}
+
+
+def requirement_counts(requirements: tuple, rows: list[dict]) -> dict:
+    """{"requirements": {name: {formula, violations, lowest, lowest_episode}}, "violation_episodes": [...]}
+    over a run's rows (nothing for a run without requirements)."""
+    if not requirements:
+        return {}
+    found, broken = {}, set()
+    for req in requirements:
+        values = [(float(r[req.column]), int(r["episode"])) for r in rows]
+        bad = [e for v, e in values if v < 0]
+        broken.update(bad)
+        lowest = min(values) if values else (None, None)
+        found[req.name] = {"formula": req.formula, "violations": len(bad), "lowest": lowest[0],
+                           "lowest_episode": lowest[1]}
+    return {"requirements": found, "violation_episodes": sorted(broken)}
 
 
 def follower_trouble(rows: list[dict]) -> dict:

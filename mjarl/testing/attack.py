@@ -40,6 +40,7 @@ from mjarl.sim.spec import (
 from mjarl.testing import checkpoint, compat, methods
 from mjarl.testing.outputs import RunOutputs
 from mjarl.testing.records import COLUMNS, EpisodeRecorder, FinishedEpisode
+from mjarl.testing.requirements import Requirement, check_period
 from mjarl.workers import check_memory, run_bytes
 
 __all__ = ["COLUMNS", "AttackConfig", "AttackRun", "RunInterrupted", "StopSignals"]
@@ -128,6 +129,9 @@ class AttackConfig:
     settings: dict = dataclasses.field(default_factory=dict)
     """The attack method's settings that differ from its defaults, {field: value} (`mjarl adversaries
     --settings` lists them; the CLI's `--method-set METHOD.FIELD=VALUE`). Recorded in the run card."""
+    requirements: tuple[Requirement, ...] = ()
+    """STL requirements (`mjarl.testing.requirements`): a `rob_<name>` column each in episodes.csv, and an
+    episode of negative robustness is a case as a collision is. Recorded in the card where there are any."""
 
     def __post_init__(self):
         from mjarl.agents.followers import name_of
@@ -155,13 +159,15 @@ class AttackConfig:
         changed = method.overrides_of(given)
         object.__setattr__(self, "settings", methods.Settings((k, v) for k, v in changed.items() if k in self.settings))
         check_physics(self.physics)
+        if not (isinstance(self.requirements, tuple) and all(isinstance(r, Requirement) for r in self.requirements)):
+            raise ConfigError(f"requirements must be a tuple of Requirement, got {self.requirements!r:.80}")
         if self.friction is not None:
             grid = tasks.get_spec("highway", "attack_17_30").friction_values
             if not (isinstance(self.friction, (int, float)) and min(grid) <= self.friction <= max(grid)):
                 raise ConfigError(
                     f"friction must be in the task's range [{min(grid):g}, {max(grid):g}], got {self.friction!r}"
                 )
-        self.spec()  # validates the episode length
+        check_period(self.requirements, self.spec().control_timestep_s)  # also validates the episode length
         from mjarl.agents.followers import trust_named
 
         trust_named(self.follower)  # the user named it: its cases replay later without a flag
@@ -188,12 +194,15 @@ class AttackConfig:
         settings that differ from its defaults and its `adversary_version`."""
         method = methods.get(self.adversary)
         fields = card_fields(dataclasses.asdict(self))
+        # only where given, so that the cards of runs without requirements are those of before
+        given = {"requirements": [{"name": r.name, "formula": r.formula} for r in self.requirements]} \
+            if fields.pop("requirements") else {}
         if method.card is not None:
-            return method.card(fields, self.method_settings())
+            return {**method.card(fields, self.method_settings()), **given}
         fields.pop("actor_lr")
         if method.version is not None:
             fields["adversary_version"] = method.version
-        return {"kind": "attack", **fields}
+        return {"kind": "attack", **fields, **given}
 
 
 class AttackRun:
@@ -222,7 +231,8 @@ class AttackRun:
         else:
             self.arena = Arena(self.spec, config.worlds, seed=config.seed, nthread=nthread)
             self.adversary = methods.make(config.adversary, self.arena, config.seed, config.method_settings())
-        self.recorder = EpisodeRecorder(self.arena, config.episodes, config.seed, with_cases_of=self._wants_case)
+        self.recorder = EpisodeRecorder(self.arena, config.episodes, config.seed, with_cases_of=self._wants_case,
+                                        requirements=config.requirements)
         self.follower_name = self.recorder.follower_name
         self.lock = files.FolderLock(self.out)  # one writer per folder, held while this run lives
         compat.refuse_0_1_folder_for_another_method(self.out, config.adversary)
@@ -230,8 +240,8 @@ class AttackRun:
         absent = {"adversary_version": was} if was else {}
         # more episodes extend a run (a finished one too); fewer are refused
         files.claim(self.out, config.card(), absent_means={**CARD_ABSENT_MEANS, **absent}, growable=("episodes",))
-        self.outputs = RunOutputs(self.out)
-        self.finished = self.updates = self.collisions = 0
+        self.outputs = RunOutputs(self.out, tuple(r.column for r in config.requirements))
+        self.finished = self.updates = self.collisions = self.violations = 0
         self.first_collision: int | None = None
         self.checkpoint_path = self.out / "checkpoint.pt"
         if self.checkpoint_path.exists():
@@ -239,8 +249,9 @@ class AttackRun:
         else:
             self.outputs.start()
 
-    def _wants_case(self, index: int, collided: bool) -> bool:
-        return collided or (self.rerun_every is not None and self.rerun_every > 0 and index % self.rerun_every == 0)
+    def _wants_case(self, index: int, collided_or_violated: bool) -> bool:
+        return collided_or_violated or (self.rerun_every is not None and self.rerun_every > 0
+                                        and index % self.rerun_every == 0)
 
     @property
     def done(self) -> bool:
@@ -265,15 +276,17 @@ class AttackRun:
     def _write(self, episode: FinishedEpisode) -> None:
         with _naming(self.outputs.episodes_csv):
             self.outputs.append(episode.row)
-        if episode.collided:
+        if episode.collided or episode.violated:
             with _naming(self.outputs.cases_dir / f"episode_{episode.row['episode']:06d}.json"):
                 self.outputs.save_case(episode.case)
+        if episode.collided:
             if self.first_collision is None or episode.row["episode"] < self.first_collision:
                 self.first_collision = episode.row["episode"]
         if episode.case is not None and self.rerun_every is not None:
             self.outputs.record(episode.case, episode.collided, self.follower_name)
         self.finished += 1
         self.collisions += int(episode.collided)
+        self.violations += int(episode.violated)
 
     def run(self, progress: bool = True, stop_after: int | None = None,
             should_stop: Callable[[], bool] | None = None) -> bool:
@@ -318,6 +331,8 @@ class AttackRun:
             self._write(episode)
         hits = [int(row["episode"]) for row in self.rows() if row["collision"] == "1"]
         self.collisions, self.first_collision = len(hits), min(hits) if hits else None
+        columns = [r.column for r in self.config.requirements]
+        self.violations = sum(any(float(row[c]) < 0 for c in columns) for row in self.rows())
 
 
 def run_until_done(runs: list[AttackRun], collect: Callable[[], None], desc: str, progress: bool = True,

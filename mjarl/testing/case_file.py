@@ -21,6 +21,10 @@ from mjarl.sim.core import MAX_WORLDS
 from mjarl.sim.spec import TaskSpec
 
 FORMAT = "mjarl-case/1"
+VIOLATION_FORMAT = "mjarl-case/2"
+"""A case of an episode that broke a requirement without colliding (`Case.collided` False): a format of
+its own, so that a reader of format 1 refuses it instead of replaying it as a collision that never comes."""
+FORMATS = (FORMAT, VIOLATION_FORMAT)
 
 
 class CaseError(MjarlError):
@@ -48,7 +52,8 @@ def spec_content(spec: TaskSpec) -> dict:
 
 @dataclasses.dataclass(frozen=True)
 class Case:
-    """One recorded collision."""
+    """One recorded collision, or (`collided` False) one episode that broke a requirement: then
+    `collision_step` is the episode's last step and `collision_state_sha256` the state there."""
 
     spec: TaskSpec
     follower: str
@@ -69,11 +74,13 @@ class Case:
     follower_path: str | None = None  # absolute location of the follower file; not part of the content
     origin: dict | None = None  # the case a minimized one came from (`mjarl.testing.minimize`); not content
     follower_looked: tuple[str, ...] = dataclasses.field(default=(), compare=False)  # where `load` looked for it
+    requirements: dict | None = None  # {name: {"formula", "robustness"}} of an attack with --spec; content
+    collided: bool = True  # False: a requirement's violation without a collision (VIOLATION_FORMAT)
 
     def content(self) -> dict:
         """The recorded collision, without the analysis written onto it later."""
         return {
-            "format": FORMAT,
+            "format": FORMAT if self.collided else VIOLATION_FORMAT,
             "spec": spec_content(self.spec),
             "follower": self.follower,
             "follower_sha256": self.follower_sha256,
@@ -89,6 +96,8 @@ class Case:
             "adversary": self.adversary,
             # written only where recorded, so that cases from before it keep their content (and hash)
             **({"geometry": self.geometry} if self.geometry is not None else {}),
+            **({"requirements": self.requirements} if self.requirements is not None else {}),
+            **({} if self.collided else {"collided": False}),
         }
 
     def content_sha256(self) -> str:
@@ -131,7 +140,7 @@ class Case:
             d = reading.read_json(path, "case file", max_bytes=MAX_CASE_BYTES)
         except reading.DataFileError as exc:
             raise CaseError(f"{str(path)!r} is not a case file ({_short(exc)})") from None
-        if not isinstance(d, dict) or d.get("format") != FORMAT:
+        if not isinstance(d, dict) or d.get("format") not in FORMATS:
             raise CaseError(f"{str(path)!r} is not a {FORMAT} case file")
         try:
             if not isinstance(d["spec"], dict):
@@ -156,6 +165,8 @@ class Case:
                 platform=_object(d.get("platform"), "platform", optional=True),
                 origin=_object(d.get("origin"), "origin", optional=True),
                 **_follower_location(d.get("follower_file"), path),
+                requirements=_requirements(d.get("requirements")),
+                collided=d["format"] == FORMAT,
             )
             check_content(case)
         except (KeyError, TypeError, ValueError, AttributeError, OverflowError, RecursionError) as exc:
@@ -220,6 +231,20 @@ def check_content(case: Case) -> None:
         raise ValueError(f"collision_step must be in [1, {steps}] (the lead's commands), got {case.collision_step}")
     if case.seed < 0 or case.episode < 0:
         raise ValueError(f"seed and episode must be >= 0, got {case.seed} and {case.episode}")
+
+
+def _requirements(value: object) -> dict | None:
+    """A case file's requirements, checked: {name: {"formula": str, "robustness": number}}, at most 100."""
+    if value is None:
+        return None
+    if not isinstance(value, dict) or not 0 < len(value) <= 100:
+        raise ValueError(f"requirements must be an object of 1 to 100 entries, got {_short(value, 120)}")
+    for name, entry in value.items():
+        if not (isinstance(entry, dict) and isinstance(entry.get("formula"), str)
+                and isinstance(entry.get("robustness"), (int, float)) and not isinstance(entry["robustness"], bool)):
+            raise ValueError(f"requirement {name!r} must be {{formula: string, robustness: number}}, got "
+                             f"{_short(entry, 120)}")
+    return value
 
 
 def _geometry(value: object) -> dict | None:

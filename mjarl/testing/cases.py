@@ -48,6 +48,7 @@ from mjarl.episodes.arena import Arena, Step
 from mjarl.episodes.trace import TraceRecorder
 from mjarl.sim.core import EpisodeStart, Observation
 from mjarl.sim.spec import TaskSpec
+from mjarl.testing import requirements as reqs
 from mjarl.testing.case_file import Case, CaseError, state_hash
 from mjarl.version import __version__
 
@@ -106,10 +107,20 @@ class ReplayResult:
     recorded_impact_speed_mps: float | None = None
     platform_differences: tuple[str, ...] = ()  # fingerprint entries that differ from the recording machine's
     own_follower: bool = True  # replayed with the case's own follower (not `--follower` another one)
+    robustness: dict | None = None  # {requirement: robustness} of the replay, for a case with requirements
+    recorded_robustness: dict | None = None  # {requirement: robustness} the case recorded
+    violation_case: bool = False  # the case broke a requirement without colliding (`Case.collided` False)
+
+    @property
+    def violated(self) -> list[str]:
+        """The requirements whose robustness is negative in the replay."""
+        return [k for k, v in (self.robustness or {}).items() if v < 0]
 
     def summary(self) -> str:
         """One line for the CLI: the verdict, and where it is not bit-exact, what differs from the machine
         that recorded the case."""
+        if self.violation_case:
+            return self._violation_summary()
         if not self.own_follower:
             if not self.collided:
                 return (f"{self.follower}: no collision in the {self.recorded_step} recorded steps (the case's "
@@ -127,6 +138,31 @@ class ReplayResult:
         else:
             what = f"no collision within {REPRODUCED_WITHIN_S:g} s of the recorded step {self.recorded_step}"
         return f"{self.follower}: {self.verdict}: {what}; {where}"
+
+
+    def _violation_summary(self) -> str:
+        worst = ", ".join(f"{k} {v:.4g} (recorded {(self.recorded_robustness or {}).get(k, float('nan')):.4g})"
+                          for k, v in (self.robustness or {}).items())
+        broke = f"violates {', '.join(self.violated)}" if self.violated else "violates no requirement"
+        what = f"collision at step {self.collision_step}, " if self.collided else ""
+        if not self.own_follower:
+            return f"{self.follower}: {what}{broke} in the {self.recorded_step} recorded steps; robustness {worst}"
+        verdict = self.verdict
+        where = "" if verdict == "bit-exact" else ("; platform differs in " + "; ".join(self.platform_differences)
+                                                   if self.platform_differences else "; same platform as recorded")
+        return f"{self.follower}: {what}{broke} over {self.recorded_step} steps, robustness {worst}, {verdict}{where}"
+
+
+def violation_verdict(case: Case, hit: int | None, state: np.ndarray, robustness: dict) -> str:
+    """The verdict of a replay of a requirement's violation (`Case.collided` False) with its own follower:
+    bit-exact with no collision, the same end state and exactly the recorded robustness; reproduced
+    with no collision and every requirement that was broken broken again; else diverged."""
+    recorded = {k: v["robustness"] for k, v in (case.requirements or {}).items()}
+    if hit is None and state_hash(state) == case.collision_state_sha256 and robustness == recorded:
+        return "bit-exact"
+    if hit is None and all(robustness.get(k, 0.0) < 0 for k, v in recorded.items() if v < 0):
+        return "reproduced"
+    return "diverged"
 
 
 def verdict(case: Case, hit: int | None, state: np.ndarray, impact_speed_mps: float | None) -> str:
@@ -222,6 +258,8 @@ class CaseRun:
         self.recorder = TraceRecorder() if trace else None
         if self.recorder:
             self.recorder.record(0.0, self.arena.obs, self.arena.worlds.sim.qpos)
+        # the signals a case's requirements are judged on, sample 0 at the start as in the attack
+        self.signals = [reqs.signal_values(self.arena.obs)] if case.requirements is not None else None
 
     @property
     def obs(self) -> Observation:
@@ -240,6 +278,8 @@ class CaseRun:
             lead_accel_mps2 = float(self.case.lead_accel_mps2[min(self.steps, len(self.case.lead_accel_mps2) - 1)])
         step = self.arena.step(np.array([lead_accel_mps2]))
         self.steps += 1
+        if self.signals is not None:
+            self.signals.append(reqs.signal_values(step.obs))
         if self.recorder:
             self.recorder.record(self.steps * self.spec.control_timestep_s, step.obs, self.arena.worlds.sim.qpos,
                                  step.lead_cmd_mps2[0], step.follower_cmd_mps2[0], step.reward[0])
@@ -249,12 +289,22 @@ class CaseRun:
         """Step until the collision: through the recorded commands, and for the case's own follower up to
         REPRODUCED_WITHIN_S past them (a reproduced collision may come a little later). Returns (the 1-based
         step of the collision or None, the closing speed before it, m/s)."""
-        extra = int(round(REPRODUCED_WITHIN_S / self.spec.control_timestep_s)) if self.own else 0
+        # a violation's episode ended at its time limit: nothing comes after its last command
+        extra = int(round(REPRODUCED_WITHIN_S / self.spec.control_timestep_s)) if self.own and self.case.collided \
+            else 0
         for k in range(1, len(self.case.lead_accel_mps2) + extra + 1):
             closing = -float(self.obs.relative_speed_mps[0])
             if self.step().obs.collision[0]:
                 return k, closing
         return None, None
+
+    def robustness(self) -> dict | None:
+        """{requirement: robustness} of the case's requirements over the steps run so far (None without)."""
+        if self.signals is None or self.case.requirements is None:
+            return None
+        found = tuple(reqs.Requirement(name, entry["formula"]) for name, entry in self.case.requirements.items())
+        traces = {k: np.array([s[k][0] for s in self.signals]) for k in reqs.NAMES}
+        return reqs.robustness_of(found, traces, self.spec.control_timestep_s)
 
 
 def _single_threaded_torch() -> None:
@@ -272,7 +322,11 @@ def replay(case: Case, follower: object = None, trace: bool = False, trust: bool
     run = CaseRun(case, follower, trace=trace, trust=trust)
     name, _ = follower_identity(run.arena.driver)
     hit, impact = run.run_to_collision()
-    found = verdict(case, hit, run.state, impact) if run.own else "diverged"
+    robustness = run.robustness()
+    if not case.collided:
+        found = violation_verdict(case, hit, run.state, robustness or {}) if run.own else "diverged"
+    else:
+        found = verdict(case, hit, run.state, impact) if run.own else "diverged"
     return ReplayResult(
         case_follower=case.follower,
         follower=name,
@@ -286,6 +340,9 @@ def replay(case: Case, follower: object = None, trace: bool = False, trust: bool
         recorded_impact_speed_mps=case.impact_speed_mps,
         platform_differences=() if found == "bit-exact" else tuple(platform.differences(case.platform)),
         own_follower=run.own,
+        robustness=robustness,
+        recorded_robustness={k: v["robustness"] for k, v in case.requirements.items()} if case.requirements else None,
+        violation_case=not case.collided,
     )
 
 

@@ -23,7 +23,8 @@ from typing import TYPE_CHECKING
 
 from mjarl.agents.interface import FollowerFailed
 from mjarl.errors import ConfigError, MjarlError
-from mjarl.testing import methods
+from mjarl.testing import methods, stl
+from mjarl.testing.requirements import Requirement
 
 if TYPE_CHECKING:
     from mjarl.testing.attack import AttackConfig
@@ -51,12 +52,17 @@ class GateConfig:
     """A fixed road friction for every episode; None draws it from the paper's 25 values."""
     seed: int = 0
     """Seeds the attack."""
+    requirements: tuple[Requirement, ...] = ()
+    """STL requirements the attack's episodes are judged on: one testcase each, failed by any episode of
+    negative robustness (`mjarl.testing.requirements`)."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.episodes, int) and not isinstance(self.episodes, bool) and self.episodes >= 0):
             raise ConfigError(f"episodes must be a non-negative integer (0: replay only), got {self.episodes!r}")
         if not self.cases and self.episodes == 0:
             raise ConfigError("a gate needs cases to replay or an attack budget (episodes > 0), got neither")
+        if self.requirements and not self.episodes:
+            raise ConfigError("requirements are judged on the attack's episodes: give an attack budget (episodes > 0)")
         if self.episodes:
             self.attack_config()  # refuses a bad budget before anything runs
 
@@ -66,7 +72,8 @@ class GateConfig:
 
         return AttackConfig(follower=self.follower, adversary=self.adversary, episodes=self.episodes,
                             worlds=self.worlds, episode_s=self.episode_s, lead_speed_mps=self.lead_speed_mps,
-                            friction=self.friction, seed=self.seed, checkpoint_every=10_000)
+                            friction=self.friction, seed=self.seed, checkpoint_every=10_000,
+                            requirements=self.requirements)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,6 +88,7 @@ class Check:
     details: str = ""
     data: dict = dataclasses.field(default_factory=dict)
     error: str | None = None
+    properties: dict = dataclasses.field(default_factory=dict)  # JUnit <properties>: a requirement's values
 
 
 def follower_failed(name: str, classname: str, seconds: float, exc: BaseException) -> Check:
@@ -134,11 +142,16 @@ class GateResult:
         for c in self.checks:
             case = ET.SubElement(suite, "testcase", classname=c.classname, name=xml_safe(c.name),
                                  time=f"{c.seconds:.3f}")
+            if c.properties:  # as CARLA ScenarioRunner's criteria: the actual and the required value
+                props = ET.SubElement(case, "properties")
+                for key, value in c.properties.items():
+                    ET.SubElement(props, "property", name=key, value=xml_safe(value))
             if c.error:
                 error = ET.SubElement(case, "error", message=xml_safe(c.error), type="follower-failure")
                 error.text = xml_safe(c.details or c.error)
             elif c.failure:
-                failure = ET.SubElement(case, "failure", message=xml_safe(c.failure), type="collision")
+                kind = "requirement" if c.classname.endswith("requirement") else "collision"
+                failure = ET.SubElement(case, "failure", message=xml_safe(c.failure), type=kind)
                 failure.text = xml_safe(c.details or c.failure)
         ET.indent(suites)
         return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(suites, encoding="unicode") + "\n"
@@ -147,7 +160,7 @@ class GateResult:
         """The gate's numbers for `mjarl gate --json`."""
         return {"follower": self.follower, "passed": self.passed, "failures": self.failures, "errors": self.errors,
                 "checks": [{"name": c.name, "kind": c.classname.rsplit(".", 1)[-1], "failure": c.failure,
-                            "error": c.error, **c.data} for c in self.checks]}
+                            "error": c.error, **c.data, **c.properties} for c in self.checks]}
 
 
 def case_files(items: tuple[str, ...] | list[str]) -> list[Path]:
@@ -185,12 +198,49 @@ def replay_check(path: Path, follower: str, trust: bool) -> Check:
     if result.collided:
         failure = (f"collision at step {result.collision_step} (recorded {result.recorded_step}), impact "
                    f"{result.impact_speed_mps:.3f} m/s")
+    elif result.violated:
+        failure = "violates " + ", ".join(f"{k} (robustness {result.robustness[k]:.4g})" for k in result.violated)
+        data["robustness"] = result.robustness
     return Check(name=str(path), classname="mjarl.gate.replay", seconds=time.perf_counter() - start,
                  failure=failure, details=f"{path}: {result.summary()}" if failure else "", data=data)
 
 
+def requirement_check(req: Requirement, rows: list[dict], out: Path | None) -> Check:
+    """A requirement's testcase over the attack's episodes: failed by a negative robustness; its
+    properties carry the worst episode's actual value and the required one (for `G[..](signal op c)`,
+    the signal's extreme against c; for any other formula, the robustness against 0)."""
+    values = [(float(r[req.column]), int(r["episode"])) for r in rows]
+    worst, episode = min(values)
+    broken = [e for v, e in values if v < 0]
+    atom = single_comparison(req.node)
+    if atom is not None:
+        actual = atom.value + worst if atom.op in (">", ">=") else atom.value - worst
+        props = {"signal": atom.signal, "actual_value": f"{actual!r}", "required_value": f"{atom.value!r}",
+                 "operator": atom.op}
+        said = f"actual {atom.signal} {actual:.4g}, required {atom.op} {atom.value:g}"
+    else:
+        props = {"actual_value": f"{worst!r}", "required_value": "0.0", "operator": ">="}
+        said = f"actual robustness {worst:.4g}, required >= 0"
+    props.update({"formula": req.formula, "robustness": f"{worst!r}", "episode": str(episode),
+                  "violations": str(len(broken)), "episodes": str(len(values))})
+    failure = (f"{req.formula}: {said} (robustness {worst:.4g} in episode {episode}; {len(broken)} of {len(values)} "
+               "episodes violate it)") if broken else None
+    details = "\n".join(f"episode {e}: robustness {v:.6g}"
+                        + (f" (case {out}/cases/episode_{e:06d}.json)" if out else "") for v, e in values if v < 0)
+    return Check(name=f"requirement {req.name}: {req.formula}", classname="mjarl.gate.requirement", seconds=0.0,
+                 failure=failure, details=details, properties=props)
+
+
+def single_comparison(node: stl.Formula) -> stl.Compare | None:
+    """The comparison of a formula that is G or F over one comparison (so its robustness converts back to
+    the signal's value); None for any other."""
+    while isinstance(node, stl.Temporal) and node.op in ("G", "F"):
+        node = node.child
+    return node if isinstance(node, stl.Compare) else None
+
+
 def _attack_check(config: GateConfig, out: Path | None, progress: bool,
-                  should_stop: Callable[[], bool] | None) -> Check:
+                  should_stop: Callable[[], bool] | None, requirement_checks: list[Check]) -> Check:
     from mjarl.testing.attack import AttackRun, RunInterrupted
     from mjarl.testing.records import lowest_headway
 
@@ -208,6 +258,7 @@ def _attack_check(config: GateConfig, out: Path | None, progress: bool,
             raise RunInterrupted(getattr(should_stop, "signum", None) or 2, f"the attack stopped after {run.finished} "
                                  f"of {attack.episodes} episodes")
         rows = run.rows()
+    requirement_checks[:] = [requirement_check(req, rows, out) for req in config.requirements]
     hits = sorted((r for r in rows if r["collision"] == "1"), key=lambda r: int(r["episode"]))
     lowest, at = lowest_headway(rows)
     lo, hi = attack.lead_speed_mps
@@ -240,5 +291,8 @@ def run_gate(config: GateConfig, out: str | Path | None = None, trust: bool = Fa
     paths = case_files(config.cases)  # a missing corpus is refused before anything runs
     checks = [replay_check(p, config.follower, trust) for p in paths]
     if config.episodes:
-        checks.append(_attack_check(config, Path(out) if out is not None else None, progress, should_stop))
+        requirement_checks: list[Check] = []
+        checks.append(_attack_check(config, Path(out) if out is not None else None, progress, should_stop,
+                                    requirement_checks))
+        checks += requirement_checks
     return GateResult(follower=config.follower, checks=tuple(checks))

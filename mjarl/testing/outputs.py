@@ -22,8 +22,10 @@ MANIFEST = "written.txt"
 class RunOutputs:
     """The files of one run folder (claimed by `files.claim` before this is made)."""
 
-    def __init__(self, out: Path) -> None:
+    def __init__(self, out: Path, extra_columns: tuple[str, ...] = ()) -> None:
+        """`extra_columns`: the run's requirements' robustness columns, after COLUMNS."""
         self.out = Path(out)
+        self.columns = COLUMNS + tuple(extra_columns)
         self.episodes_csv = self.out / "episodes.csv"
         self.cases_dir = files.real_folder(self.out / "cases")
         self.manifest = self.out / MANIFEST
@@ -31,7 +33,7 @@ class RunOutputs:
     def append(self, row: dict) -> None:
         """One finished episode's row."""
         text = io.StringIO()
-        csv.DictWriter(text, COLUMNS).writerow(row)
+        csv.DictWriter(text, self.columns).writerow(row)
         files.append_line(self.episodes_csv, text.getvalue())
 
     def _wrote(self, path: Path) -> Path:
@@ -69,20 +71,27 @@ class RunOutputs:
         for rel in self.written():
             if (self.out / rel).parent == self.cases_dir:
                 (self.out / rel).unlink(missing_ok=True)
-        files.atomic_write_bytes(self.episodes_csv, _header())
+        files.atomic_write_bytes(self.episodes_csv, _header(self.columns))
 
     def truncate(self, rows: int, cases: list[str], rows_sha256: str | None, checkpoint: str = "checkpoint.pt") -> None:
         """Keep exactly what a checkpoint knows: the first `rows` episode rows, which must hash to
         `rows_sha256` (None: a checkpoint of mjarl 0.2.0 or older, which only counts them), and the listed
         cases. Refuses (nothing changed) a CSV that does not hold those rows."""
         kept = prefix_rows(self.episodes_csv, rows, rows_sha256, checkpoint)
+        if self.columns != COLUMNS and kept is not None and not kept.startswith(_header(self.columns)):
+            raise files.RunFolderError(f"{str(self.episodes_csv)!r} does not start with this run's header (its "
+                                       "requirements' rob_ columns)")
         for rel in self.written():
             p = self.out / rel
             if p.parent == self.cases_dir and p.name not in cases:
                 p.unlink(missing_ok=True)
-        if kept is not None and self.episodes_csv.read_bytes() == kept and kept.startswith(_header()):
+        if kept is not None and self.episodes_csv.read_bytes() == kept and kept.startswith(_header(self.columns)):
             return  # already consistent: leave the file alone
-        files.atomic_write_bytes(self.episodes_csv, _with_todays_columns(kept) if kept is not None else _header())
+        if kept is not None and self.columns != COLUMNS:
+            files.atomic_write_bytes(self.episodes_csv, kept)  # the checked prefix, header included
+            return
+        files.atomic_write_bytes(self.episodes_csv, _with_todays_columns(kept) if kept is not None
+                                 else _header(self.columns))
 
     def record(self, case: Case, collided: bool, follower_name: str) -> Path:
         """A Rerun recording of the episode, re-simulated from its case (bit-exact, so the same data)."""
@@ -114,6 +123,8 @@ def _header(columns: tuple[str, ...] = COLUMNS) -> bytes:
     return text.getvalue().encode()
 
 
+_REQUIREMENT_HEADER = _header().rstrip(b"\r\n") + b",rob_"
+"""How the header of a run with requirements starts: today's columns, then `rob_<name>` ones."""
 OLD_HEADER = _header(tuple(c for c in COLUMNS if c not in FOLLOWER_COLUMNS))
 """The header of runs written before the follower columns (mjarl 0.1.0 and early 0.2.0): they resume."""
 
@@ -143,7 +154,7 @@ def prefix_rows(csv_path: Path, rows: int, rows_sha256: str | None, checkpoint: 
     lines = data.splitlines(keepends=True)
     if rows == 0 and not data:
         return None
-    if not lines or lines[0] not in (_header(), OLD_HEADER):
+    if not lines or not (lines[0] in (_header(), OLD_HEADER) or lines[0].startswith(_REQUIREMENT_HEADER)):
         raise files.RunFolderError(f"{str(csv_path)!r} does not start with the episodes.csv header: {recover}")
     if len(lines) < rows + 1 or not all(line.endswith(b"\n") for line in lines[: rows + 1]):
         raise files.RunFolderError(

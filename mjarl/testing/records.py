@@ -12,6 +12,7 @@ import torch
 from mjarl import platform
 from mjarl.episodes.arena import Arena, Step
 from mjarl.testing.cases import Case, follower_file, follower_identity, geometry_of, state_hash, versions
+from mjarl.testing.requirements import Requirement, SignalRecord
 
 COLUMNS = (
     "episode",
@@ -64,8 +65,13 @@ class FinishedEpisode:
     """One counted episode that ended: its row of episodes.csv and, for a collision or a recording, its case."""
 
     row: dict
+    """Its episodes.csv row."""
     case: Case | None
+    """Its case, where one was wanted (a collision, a violation, a recording)."""
     collided: bool
+    """Whether it ended in a collision."""
+    violated: bool = False
+    """Whether a requirement's robustness was negative (a collision may also be one)."""
 
 
 # Over 120 lines: the per-step columns, their checkpoint state and the row they become are one record of
@@ -84,9 +90,15 @@ class EpisodeRecorder:
         quota: int,
         seed: int,
         with_cases_of: Callable[[int, bool], bool] = lambda index, collided: collided,
+        requirements: tuple[Requirement, ...] = (),
     ) -> None:
+        """`with_cases_of(index, collided_or_violated)` says which episodes get a case; `requirements`
+        add a `rob_<name>` column each and make a negative robustness a case too."""
         self.arena, self.quota, self.seed = arena, quota, seed
         self.wants_case = with_cases_of
+        self.requirements = requirements
+        # one sample per step and the start's: a world's whole episode, for its robustness at the end
+        self.signals = SignalRecord(arena.num_worlds, arena.spec.episode_steps + 1) if requirements else None
         self.beyond: list[FinishedEpisode] = []
         n, steps = arena.num_worlds, arena.spec.episode_steps
         self.follower_name, self.follower_sha = follower_identity(arena.driver)
@@ -113,6 +125,8 @@ class EpisodeRecorder:
         self.acc["max_closing"][rows] = 0.0
         self.acc["return"][rows] = 0.0
         self.closing[rows] = -self.arena.obs.relative_speed_mps[rows]
+        if self.signals is not None:
+            self.signals.put(rows, np.zeros(len(rows), dtype=np.int64), self.arena.obs)
 
     def on_step(self, step: Step, ended: np.ndarray, intent: dict | None) -> list[FinishedEpisode]:
         """Accumulate one control step; the counted episodes that ended at it."""
@@ -124,16 +138,27 @@ class EpisodeRecorder:
             self.adversary_mu[at] = intent["mu_mps2"]
             self.adversary_sigma[at] = intent["sigma_mps2"]
         self.steps += 1
+        if self.signals is not None:
+            self.signals.put(self.every_world, self.steps, obs)
         acc["min_headway_s"] = np.minimum(acc["min_headway_s"], obs.headway_s)
         acc["min_gap_m"] = np.minimum(acc["min_gap_m"], obs.gap_m)
         acc["max_closing"] = np.maximum(acc["max_closing"], -obs.relative_speed_mps)
         acc["return"] += step.reward
         finished = []
-        for r in np.flatnonzero(ended):
-            episode = self._finish(r, int(self.episode_index[r]), step)
+        rows = np.flatnonzero(ended)
+        robustness = self._robustness(rows)
+        for i, r in enumerate(rows):
+            episode = self._finish(r, int(self.episode_index[r]), step, {k: float(v[i]) for k, v in robustness.items()})
             (finished if self.episode_index[r] < self.quota else self.beyond).append(episode)
         self.closing = -obs.relative_speed_mps
         return finished
+
+    def _robustness(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        """Each requirement's robustness over the episodes of worlds `rows` (all at once: vectorised)."""
+        if self.signals is None or not len(rows):
+            return {}
+        return self.signals.robustness(self.requirements, rows, self.steps[rows] + 1,
+                                       self.arena.spec.control_timestep_s)
 
     def take_counted(self) -> list[FinishedEpisode]:
         """The episodes kept in `beyond` that the quota now counts (it grew since they ended), in the order
@@ -149,7 +174,7 @@ class EpisodeRecorder:
             self.started += 1
         self._clear(rows)
 
-    def _finish(self, r: int, index: int, step: Step) -> FinishedEpisode:
+    def _finish(self, r: int, index: int, step: Step, robustness: dict[str, float]) -> FinishedEpisode:
         driver = self.arena.driver
         collided = bool(step.obs.collision[r])
         steps = int(self.steps[r])
@@ -168,10 +193,16 @@ class EpisodeRecorder:
             "return": float(self.acc["return"][r]),
             "follower_failed": int(bool(getattr(driver, "failed", _NONE)[r:r + 1].any())),
             "follower_clipped_steps": int(getattr(driver, "clipped", _NONE)[r:r + 1].sum()),
+            **{req.column: robustness[req.name] for req in self.requirements},
         }
-        case = _episode_case(self, r, index, step, impact if collided else 0.0) if self.wants_case(index, collided) \
-            else None
-        return FinishedEpisode(row=row, case=case, collided=collided)
+        violated = any(v < 0 for v in robustness.values())
+        case = None
+        if self.wants_case(index, collided or violated):
+            case = _episode_case(self, r, index, step, impact if collided else 0.0)
+            if self.requirements:
+                judged = {r.name: {"formula": r.formula, "robustness": robustness[r.name]} for r in self.requirements}
+                case = dataclasses.replace(case, collided=collided, requirements=judged)
+        return FinishedEpisode(row=row, case=case, collided=collided, violated=violated)
 
     def state_dict(self) -> dict:
         """Tensors only; each world's series up to its current step."""
@@ -189,9 +220,11 @@ class EpisodeRecorder:
             "started": self.started,
             "closing": torch.from_numpy(self.closing.copy()),
             "has_intent": self.has_intent,
+            **({"signals": {name: [torch.from_numpy(row[:k + 1].copy()) for row, k in zip(v, self.steps, strict=True)]
+                            for name, v in self.signals.values.items()}} if self.signals is not None else {}),
             # plain data (rows, case files' text): a checkpoint loads with torch's weights_only
-            "beyond": [{"row": e.row, "collided": e.collided, "case": e.case.to_json() if e.case else None}
-                       for e in self.beyond],
+            "beyond": [{"row": e.row, "collided": e.collided, "case": e.case.to_json() if e.case else None,
+                        **({"violated": True} if e.violated else {})} for e in self.beyond],
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -209,7 +242,13 @@ class EpisodeRecorder:
         self.started = int(state["started"])
         self.closing = state["closing"].numpy().copy()
         self.has_intent = bool(state.get("has_intent", True))
-        self.beyond = [FinishedEpisode(row=dict(e["row"]), case=_case_of(e["case"]), collided=bool(e["collided"]))
+        if self.signals is not None:
+            for name, record in self.signals.values.items():
+                record[:] = 0.0
+                for row, saved in zip(record, state["signals"][name], strict=True):
+                    row[: len(saved)] = saved.numpy()
+        self.beyond = [FinishedEpisode(row=dict(e["row"]), case=_case_of(e["case"]), collided=bool(e["collided"]),
+                                       violated=bool(e.get("violated", False)))
                        for e in state.get("beyond", [])]  # a checkpoint from before 0.5.0 has none
 
 
