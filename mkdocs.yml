@@ -18,6 +18,7 @@ nav:
   - Home: index.md
   - Python API: python_api.md
   - Attack methods (plug-ins): methods.md
+  - Requirements (STL): requirements.md
   - Followers:
       - The follower zoo: zoo.md
   - Results:

@@ -107,3 +107,16 @@ def test_gate_passes_when_every_requirement_holds(tmp_path, capsys):
 @pytest.mark.parametrize("bad", ["G[0,1](x > 1)", "t_h >"])
 def test_gate_refuses_a_bad_spec(bad, capsys):
     assert main(["gate", "idm", *GATE, "--spec", bad]) == 2
+
+
+def test_analyze_reports_violations_by_requirement(tmp_path, capsys):
+    AttackRun(SMALL, tmp_path / "r").run(progress=False)
+    assert main(["analyze", str(tmp_path / "r"), "--no-media", "--quiet", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    cases = len(list((tmp_path / "r" / "cases").glob("*.json")))
+    assert out["violations"] == cases and out["cases"] == 0
+    group = out["by_requirement"]["headway"]
+    rows = _rows(tmp_path / "r")
+    assert group["cases"] == cases and group["lowest_robustness"] == min(float(r["rob_headway"]) for r in rows)
+    analysis = Case.load(Path(group["worst_case"])).analysis
+    assert analysis["replay"]["verdict"] == "bit-exact" and analysis["violated"] == ["headway"]

@@ -24,7 +24,7 @@ def recorded() -> dict[str, np.ndarray]:
                     **PHYSICS[DEFAULT_PHYSICS])
     arena = Arena(spec, 16, seed=3)
     arena.reset()
-    record = requirements.SignalRecord(16, spec.episode_steps + 1)
+    record = requirements.SignalRecord(16, spec.episode_steps + 1, (requirements.LIBRARY["no_collision"],))
     rows = np.arange(16)
     record.put(rows, np.zeros(16, dtype=np.int64), arena.obs)
     rng = np.random.default_rng(0)

@@ -45,9 +45,11 @@ def run(args: argparse.Namespace) -> int:
                          progress=not args.quiet, trust=args.trust_follower, jobs=args.jobs)
     result = json.loads(path.read_text())
     cases = result["cases"]
+    _print_requirements(result)
     at_fault = sum(c["analysis"]["follower_at_fault"] for c in cases)
     avoidable = sum(c["analysis"]["avoidable"] for c in cases)
-    print(f"{len(cases)} cases: follower at fault (RSS) in {at_fault}, avoidable by braking at once in {avoidable}")
+    print(f"{len(cases)} cases: follower at fault (RSS) in {at_fault}, avoidable by braking at once in "
+          f"{avoidable}")
     reproduced = [c["path"] for c in cases if (c["analysis"].get("replay") or {}).get("verdict") == "reproduced"]
     if reproduced:
         print(f"{len(reproduced)} of them replayed here only `reproduced` (not bit-exact; analysed from the replayed "
@@ -60,10 +62,24 @@ def run(args: argparse.Namespace) -> int:
     print(f"analysis: {path}")
     args.result = {"command": "analyze", "analysis": str(path), "cases": len(cases), "at_fault": at_fault,
                    "avoidable": avoidable, "reproduced": reproduced, "diverged": result.get("diverged", []),
+                   "violations": len(result.get("violations", [])), "by_requirement": result.get("by_requirement", {}),
                    "modes": [{k: m.get(k) for k in MODE_KEYS} for m in result["modes"]]}
     if minimized is not None:
         args.result["minimized"] = minimized
     return 1 if result.get("diverged") else 0
+
+
+def _print_requirements(result: dict) -> None:
+    """The cases grouped by the requirement they break (`mjarl attack --spec`), and the violations
+    without a collision, which have no RSS analysis."""
+    violations = result.get("violations", [])
+    if violations:
+        verdicts = [v["analysis"]["replay"]["verdict"] for v in violations]
+        print(f"{len(violations)} requirement violations without a collision ({verdicts.count('bit-exact')} "
+              "replayed bit for bit here)")
+    for name, g in result.get("by_requirement", {}).items():
+        print(f"requirement {name}: {g['cases']} cases ({g['collisions']} with a collision), lowest robustness "
+              f"{g['lowest_robustness']:.4g} ({Path(g['worst_case']).name})")
 
 
 def _print_plausibility(cases: list[dict]) -> None:

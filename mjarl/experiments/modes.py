@@ -25,7 +25,7 @@ import numpy as np
 from mjarl import files
 from mjarl.errors import ConfigError
 from mjarl.testing import compat
-from mjarl.testing.analysis import CaseDiverged, analyse
+from mjarl.testing.analysis import CaseDiverged, analyse, violation_analysis
 from mjarl.testing.case_file import FORMAT as CASE_FORMAT
 from mjarl.testing.case_file import FORMATS as CASE_FORMATS
 from mjarl.testing.cases import Case, CaseError
@@ -134,7 +134,13 @@ def mode_name(members: list[dict]) -> str:
 def _analysed(path: str, trust: bool, follower: object = None) -> dict:
     """One case file's analysis (a worker's job: cases are independent), or {"diverged": why}."""
     try:
-        return analyse(Case.load(path), path, trust=trust, follower=follower)
+        case = Case.load(path)
+        if not case.collided:
+            return violation_analysis(case, path, trust=trust, follower=follower)
+        analysis = analyse(case, path, trust=trust, follower=follower)
+        if case.requirements:  # as recorded: a collision's robustness, for the grouping by requirement
+            analysis["robustness"] = {k: v["robustness"] for k, v in case.requirements.items()}
+        return analysis
     except CaseDiverged as exc:
         return {"diverged": str(exc)}
 
@@ -247,6 +253,24 @@ def summarise(records: list[dict], modes: list[dict]) -> dict:
     return {"cases": records, "modes": modes, "modes_by_plausibility": [m["mode"] for m in ranked]}
 
 
+def by_requirement(records: list[dict]) -> dict:
+    """{requirement: {cases, collisions, lowest_robustness, worst_case}} over the analysed cases that carry
+    requirements (`mjarl attack --spec`), collisions and violations alike, from each case's replay."""
+    found: dict = {}
+    for r in records:
+        robustness = (r["analysis"] or {}).get("robustness") or {}
+        for name, value in robustness.items():
+            if value >= 0:
+                continue
+            entry = found.setdefault(name, {"cases": 0, "collisions": 0, "lowest_robustness": value,
+                                            "worst_case": r["path"]})
+            entry["cases"] += 1
+            entry["collisions"] += int("features" in r["analysis"])
+            if value < entry["lowest_robustness"]:
+                entry.update(lowest_robustness=value, worst_case=r["path"])
+    return found
+
+
 def most_plausible(paths: list[str], analyses: list[dict]) -> dict | None:
     """{path, plausibility figures} of the case whose lead is most plausible (highest log-likelihood per
     second; ties: the first path); None if no analysis has plausibility."""
@@ -319,8 +343,10 @@ def analyze_cases(paths: list[Path], out: Path, media: bool = True, progress: bo
         if root is not None:
             held.enter_context(files.FolderLock(root))  # and per case folder, whose cases they rewrite
         everything = analyse_all(paths, progress, trust, jobs, follower)
-        records = [r for r in everything if r["analysis"] is not None]
+        records = [r for r in everything if r["analysis"] is not None and "features" in r["analysis"]]
         result = summarise(records, assign_modes(records))
+        result["violations"] = [r for r in everything if r["analysis"] is not None and "features" not in r["analysis"]]
+        result["by_requirement"] = by_requirement(everything)
         result["diverged"] = [{"path": r["path"], "run": r["run"], "why": r["diverged"]} for r in everything
                               if r["analysis"] is None]
         if media:

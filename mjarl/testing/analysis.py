@@ -321,6 +321,21 @@ def analyse(case: Case, path: str | Path = "<case>", trust: bool = False, follow
     }
 
 
+def violation_analysis(case: Case, path: str | Path = "<case>", trust: bool = False,
+                       follower: object = None) -> dict:
+    """The `analysis` of a requirement's violation without a collision (`Case.collided` False): its replay
+    here, the robustness of each requirement and which are broken; `CaseDiverged` where it does not
+    replay. (RSS fault, avoidability and severity describe a collision, so it has none.)"""
+    from mjarl.testing.cases import replay
+
+    result = replay(case, follower, trust=trust)
+    if result.verdict == "diverged":
+        raise CaseDiverged(f"{str(path)!r} does not replay here, diverged: {result.summary()}")
+    return {"format": FORMAT, "kind": "requirement violation", "mjarl": __version__,
+            "case_sha256": case.content_sha256(), "replay": {"verdict": result.verdict},
+            "robustness": result.robustness, "violated": result.violated, "steps": case.collision_step}
+
+
 def lead_plausibility(case: Case, steps: int | None = None) -> dict:
     """`mjarl.testing.plausibility.plausibility` of the lead's first `steps` commands (default: up to the
     recorded collision), as the task's limits let the lead execute them."""

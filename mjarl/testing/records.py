@@ -75,7 +75,9 @@ class FinishedEpisode:
 
 
 # Over 120 lines: the per-step columns, their checkpoint state and the row they become are one record of
-# an episode; the case a finished episode becomes is built from them by `_episode_case`.
+# an episode; the case a finished episode becomes is built from them by `_episode_case`. With_cases_of(index,
+# collided_or_violated) says which episodes get a case; `requirements` add a `rob_<name>` column each, judged
+# on `signals`: one sample per step and the start's, a world's whole episode (a negative robustness violates).
 class EpisodeRecorder:
     """Columnar records of the episode in progress in each world of `arena`, (worlds, episode steps).
 
@@ -92,15 +94,11 @@ class EpisodeRecorder:
         with_cases_of: Callable[[int, bool], bool] = lambda index, collided: collided,
         requirements: tuple[Requirement, ...] = (),
     ) -> None:
-        """`with_cases_of(index, collided_or_violated)` says which episodes get a case; `requirements`
-        add a `rob_<name>` column each and make a negative robustness a case too."""
         self.arena, self.quota, self.seed = arena, quota, seed
-        self.wants_case = with_cases_of
-        self.requirements = requirements
-        # one sample per step and the start's: a world's whole episode, for its robustness at the end
-        self.signals = SignalRecord(arena.num_worlds, arena.spec.episode_steps + 1) if requirements else None
+        self.wants_case, self.requirements = with_cases_of, requirements
         self.beyond: list[FinishedEpisode] = []
         n, steps = arena.num_worlds, arena.spec.episode_steps
+        self.signals = SignalRecord(n, steps + 1, requirements, arena.spec.control_timestep_s)
         self.follower_name, self.follower_sha = follower_identity(arena.driver)
         self.follower_path = follower_file(arena.spec.follower)  # resolved now: a case may be saved elsewhere
         self.start_state = np.zeros((n, arena.worlds.batch.nstate))
@@ -125,8 +123,7 @@ class EpisodeRecorder:
         self.acc["max_closing"][rows] = 0.0
         self.acc["return"][rows] = 0.0
         self.closing[rows] = -self.arena.obs.relative_speed_mps[rows]
-        if self.signals is not None:
-            self.signals.put(rows, np.zeros(len(rows), dtype=np.int64), self.arena.obs)
+        self.signals.put(rows, np.zeros(len(rows), dtype=np.int64), self.arena.obs)
 
     def on_step(self, step: Step, ended: np.ndarray, intent: dict | None) -> list[FinishedEpisode]:
         """Accumulate one control step; the counted episodes that ended at it."""
@@ -138,27 +135,19 @@ class EpisodeRecorder:
             self.adversary_mu[at] = intent["mu_mps2"]
             self.adversary_sigma[at] = intent["sigma_mps2"]
         self.steps += 1
-        if self.signals is not None:
-            self.signals.put(self.every_world, self.steps, obs)
+        self.signals.put(self.every_world, self.steps, obs)
         acc["min_headway_s"] = np.minimum(acc["min_headway_s"], obs.headway_s)
         acc["min_gap_m"] = np.minimum(acc["min_gap_m"], obs.gap_m)
         acc["max_closing"] = np.maximum(acc["max_closing"], -obs.relative_speed_mps)
         acc["return"] += step.reward
         finished = []
         rows = np.flatnonzero(ended)
-        robustness = self._robustness(rows)
+        robustness = self.signals.judge(rows, self.steps[rows] + 1)
         for i, r in enumerate(rows):
             episode = self._finish(r, int(self.episode_index[r]), step, {k: float(v[i]) for k, v in robustness.items()})
             (finished if self.episode_index[r] < self.quota else self.beyond).append(episode)
         self.closing = -obs.relative_speed_mps
         return finished
-
-    def _robustness(self, rows: np.ndarray) -> dict[str, np.ndarray]:
-        """Each requirement's robustness over the episodes of worlds `rows` (all at once: vectorised)."""
-        if self.signals is None or not len(rows):
-            return {}
-        return self.signals.robustness(self.requirements, rows, self.steps[rows] + 1,
-                                       self.arena.spec.control_timestep_s)
 
     def take_counted(self) -> list[FinishedEpisode]:
         """The episodes kept in `beyond` that the quota now counts (it grew since they ended), in the order
@@ -196,12 +185,8 @@ class EpisodeRecorder:
             **{req.column: robustness[req.name] for req in self.requirements},
         }
         violated = any(v < 0 for v in robustness.values())
-        case = None
-        if self.wants_case(index, collided or violated):
-            case = _episode_case(self, r, index, step, impact if collided else 0.0)
-            if self.requirements:
-                judged = {r.name: {"formula": r.formula, "robustness": robustness[r.name]} for r in self.requirements}
-                case = dataclasses.replace(case, collided=collided, requirements=judged)
+        case = _judged(self, _episode_case(self, r, index, step, impact if collided else 0.0), robustness, collided) \
+            if self.wants_case(index, collided or violated) else None
         return FinishedEpisode(row=row, case=case, collided=collided, violated=violated)
 
     def state_dict(self) -> dict:
@@ -220,11 +205,9 @@ class EpisodeRecorder:
             "started": self.started,
             "closing": torch.from_numpy(self.closing.copy()),
             "has_intent": self.has_intent,
-            **({"signals": {name: [torch.from_numpy(row[:k + 1].copy()) for row, k in zip(v, self.steps, strict=True)]
-                            for name, v in self.signals.values.items()}} if self.signals is not None else {}),
+            **self.signals.state_dict(self.steps),
             # plain data (rows, case files' text): a checkpoint loads with torch's weights_only
-            "beyond": [{"row": e.row, "collided": e.collided, "case": e.case.to_json() if e.case else None,
-                        **({"violated": True} if e.violated else {})} for e in self.beyond],
+            "beyond": [_beyond_state(e) for e in self.beyond],
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -242,14 +225,28 @@ class EpisodeRecorder:
         self.started = int(state["started"])
         self.closing = state["closing"].numpy().copy()
         self.has_intent = bool(state.get("has_intent", True))
-        if self.signals is not None:
-            for name, record in self.signals.values.items():
-                record[:] = 0.0
-                for row, saved in zip(record, state["signals"][name], strict=True):
-                    row[: len(saved)] = saved.numpy()
-        self.beyond = [FinishedEpisode(row=dict(e["row"]), case=_case_of(e["case"]), collided=bool(e["collided"]),
-                                       violated=bool(e.get("violated", False)))
-                       for e in state.get("beyond", [])]  # a checkpoint from before 0.5.0 has none
+        self.signals.load_state_dict(state)
+        self.beyond = [_beyond_of(e) for e in state.get("beyond", [])]  # a checkpoint from before 0.5.0 has none
+
+
+def _beyond_state(e: FinishedEpisode) -> dict:
+    """An episode past the quota as a checkpoint keeps it (plain data: it loads with weights_only)."""
+    return {"row": e.row, "collided": e.collided, "case": e.case.to_json() if e.case else None,
+            **({"violated": True} if e.violated else {})}
+
+
+def _beyond_of(e: dict) -> FinishedEpisode:
+    """`_beyond_state`'s episode again."""
+    return FinishedEpisode(row=dict(e["row"]), case=_case_of(e["case"]), collided=bool(e["collided"]),
+                           violated=bool(e.get("violated", False)))
+
+
+def _judged(recorder: EpisodeRecorder, case: Case, robustness: dict[str, float], collided: bool) -> Case:
+    """`case` with the run's requirements and their robustness (unchanged in a run without any)."""
+    if not recorder.requirements:
+        return case
+    judged = {r.name: {"formula": r.formula, "robustness": robustness[r.name]} for r in recorder.requirements}
+    return dataclasses.replace(case, collided=collided, requirements=judged)
 
 
 def _episode_case(recorder: EpisodeRecorder, r: int, index: int, step: Step, impact_speed_mps: float) -> Case:

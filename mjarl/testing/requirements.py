@@ -176,15 +176,43 @@ def check_period(requirements: tuple[Requirement, ...], dt: float) -> None:
 
 
 class SignalRecord:
-    """Every world's signals sample by sample, (N, samples): sample 0 at each episode's start."""
+    """Every world's signals sample by sample, (N, samples): sample 0 at each episode's start. With
+    `requirements` () it records nothing and judges nothing (a run without --spec)."""
 
-    def __init__(self, num_worlds: int, max_samples: int) -> None:
-        self.values = {name: np.zeros((num_worlds, max_samples)) for name in NAMES}
+    def __init__(self, num_worlds: int, max_samples: int, requirements: tuple[Requirement, ...] = (),
+                 dt: float = 0.04) -> None:
+        self.requirements, self.dt = requirements, dt
+        self.values = {name: np.zeros((num_worlds, max_samples)) for name in NAMES} if requirements else {}
 
     def put(self, rows: np.ndarray, at: np.ndarray, obs: Observation) -> None:
         """Samples `at[i]` of worlds `rows[i]` from `obs` (all worlds' values; rows picked)."""
+        if not self.values:
+            return
         for name, value in signal_values(obs).items():
             self.values[name][rows, at] = value[rows]
+
+    def state_dict(self, steps: np.ndarray) -> dict:
+        """{"signals": tensors} for a checkpoint, each world's samples 0..steps[i]; {} when recording none."""
+        import torch
+
+        if not self.values:
+            return {}
+        return {"signals": {name: [torch.from_numpy(row[:k + 1].copy()) for row, k in zip(v, steps, strict=True)]
+                            for name, v in self.values.items()}}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore from a checkpoint holding `state_dict()`'s entries."""
+        for name, record in self.values.items():
+            record[:] = 0.0
+            for row, saved in zip(record, state["signals"][name], strict=True):
+                row[: len(saved)] = saved.numpy()
+
+    def judge(self, rows: np.ndarray, lengths: np.ndarray) -> dict[str, np.ndarray]:
+        """{name: (len(rows),)} robustness of each requirement over the first `lengths` samples of worlds
+        `rows`, all at once ({} without requirements or rows)."""
+        if not self.requirements or not len(rows):
+            return {}
+        return self.robustness(self.requirements, rows, lengths, self.dt)
 
     def robustness(self, requirements: tuple[Requirement, ...], rows: np.ndarray, lengths: np.ndarray,
                    dt: float) -> dict[str, np.ndarray]:
