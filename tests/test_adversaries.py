@@ -44,12 +44,12 @@ def _followers_clean(rows, new_from=0):
 
 
 def test_the_method_list_names_every_method_once():
-    assert list(methods.names()) == ["paper", "random", "scripted", "cem", "strong"]
+    assert list(methods.names()) == ["paper", "a2c", "random", "scripted", "cem", "strong"]
     assert set(methods.descriptions()) == set(methods.names())
     assert methods.DEFAULT == "strong"
 
 
-@pytest.mark.parametrize("method", ["random", "scripted", "cem", "strong"])
+@pytest.mark.parametrize("method", ["a2c", "random", "scripted", "cem", "strong"])
 def test_every_method_writes_the_run_format_and_resumes_exactly(tmp_path, method):
     config = AttackConfig(
         follower="weak",
@@ -75,7 +75,7 @@ def test_every_method_writes_the_run_format_and_resumes_exactly(tmp_path, method
 
 
 def test_unknown_methods_and_bad_budgets_are_refused(tmp_path, capsys):
-    with pytest.raises(MjarlError, match="unknown adversary 'nope'; available: paper, random, scripted, cem, strong"):
+    with pytest.raises(MjarlError, match="unknown adversary 'nope'; available: paper, a2c, random, scripted, cem, strong"):
         AttackConfig(adversary="nope")
     for bad in (
         {"episodes": 0},

@@ -12,6 +12,7 @@ import torch
 from mjarl import platform
 from mjarl.episodes.arena import Arena, Step
 from mjarl.testing.cases import Case, follower_file, follower_identity, geometry_of, state_hash, versions
+from mjarl.testing.requirements import Requirement, SignalRecord
 
 COLUMNS = (
     "episode",
@@ -64,12 +65,19 @@ class FinishedEpisode:
     """One counted episode that ended: its row of episodes.csv and, for a collision or a recording, its case."""
 
     row: dict
+    """Its episodes.csv row."""
     case: Case | None
+    """Its case, where one was wanted (a collision, a violation, a recording)."""
     collided: bool
+    """Whether it ended in a collision."""
+    violated: bool = False
+    """Whether a requirement's robustness was negative (a collision may also be one)."""
 
 
 # Over 120 lines: the per-step columns, their checkpoint state and the row they become are one record of
-# an episode; the case a finished episode becomes is built from them by `_episode_case`.
+# an episode; the case a finished episode becomes is built from them by `_episode_case`. With_cases_of(index,
+# collided_or_violated) says which episodes get a case; `requirements` add a `rob_<name>` column each, judged
+# on `signals`: one sample per step and the start's, a world's whole episode (a negative robustness violates).
 class EpisodeRecorder:
     """Columnar records of the episode in progress in each world of `arena`, (worlds, episode steps).
 
@@ -84,11 +92,13 @@ class EpisodeRecorder:
         quota: int,
         seed: int,
         with_cases_of: Callable[[int, bool], bool] = lambda index, collided: collided,
+        requirements: tuple[Requirement, ...] = (),
     ) -> None:
         self.arena, self.quota, self.seed = arena, quota, seed
-        self.wants_case = with_cases_of
+        self.wants_case, self.requirements = with_cases_of, requirements
         self.beyond: list[FinishedEpisode] = []
         n, steps = arena.num_worlds, arena.spec.episode_steps
+        self.signals = SignalRecord(n, steps + 1, requirements, arena.spec.control_timestep_s)
         self.follower_name, self.follower_sha = follower_identity(arena.driver)
         self.follower_path = follower_file(arena.spec.follower)  # resolved now: a case may be saved elsewhere
         self.start_state = np.zeros((n, arena.worlds.batch.nstate))
@@ -113,6 +123,7 @@ class EpisodeRecorder:
         self.acc["max_closing"][rows] = 0.0
         self.acc["return"][rows] = 0.0
         self.closing[rows] = -self.arena.obs.relative_speed_mps[rows]
+        self.signals.put(rows, np.zeros(len(rows), dtype=np.int64), self.arena.obs)
 
     def on_step(self, step: Step, ended: np.ndarray, intent: dict | None) -> list[FinishedEpisode]:
         """Accumulate one control step; the counted episodes that ended at it."""
@@ -124,13 +135,16 @@ class EpisodeRecorder:
             self.adversary_mu[at] = intent["mu_mps2"]
             self.adversary_sigma[at] = intent["sigma_mps2"]
         self.steps += 1
+        self.signals.put(self.every_world, self.steps, obs)
         acc["min_headway_s"] = np.minimum(acc["min_headway_s"], obs.headway_s)
         acc["min_gap_m"] = np.minimum(acc["min_gap_m"], obs.gap_m)
         acc["max_closing"] = np.maximum(acc["max_closing"], -obs.relative_speed_mps)
         acc["return"] += step.reward
         finished = []
-        for r in np.flatnonzero(ended):
-            episode = self._finish(r, int(self.episode_index[r]), step)
+        rows = np.flatnonzero(ended)
+        robustness = self.signals.judge(rows, self.steps[rows] + 1)
+        for i, r in enumerate(rows):
+            episode = self._finish(r, int(self.episode_index[r]), step, {k: float(v[i]) for k, v in robustness.items()})
             (finished if self.episode_index[r] < self.quota else self.beyond).append(episode)
         self.closing = -obs.relative_speed_mps
         return finished
@@ -149,7 +163,7 @@ class EpisodeRecorder:
             self.started += 1
         self._clear(rows)
 
-    def _finish(self, r: int, index: int, step: Step) -> FinishedEpisode:
+    def _finish(self, r: int, index: int, step: Step, robustness: dict[str, float]) -> FinishedEpisode:
         driver = self.arena.driver
         collided = bool(step.obs.collision[r])
         steps = int(self.steps[r])
@@ -168,10 +182,12 @@ class EpisodeRecorder:
             "return": float(self.acc["return"][r]),
             "follower_failed": int(bool(getattr(driver, "failed", _NONE)[r:r + 1].any())),
             "follower_clipped_steps": int(getattr(driver, "clipped", _NONE)[r:r + 1].sum()),
+            **{req.column: robustness[req.name] for req in self.requirements},
         }
-        case = _episode_case(self, r, index, step, impact if collided else 0.0) if self.wants_case(index, collided) \
-            else None
-        return FinishedEpisode(row=row, case=case, collided=collided)
+        violated = any(v < 0 for v in robustness.values())
+        case = _judged(self, _episode_case(self, r, index, step, impact if collided else 0.0), robustness, collided) \
+            if self.wants_case(index, collided or violated) else None
+        return FinishedEpisode(row=row, case=case, collided=collided, violated=violated)
 
     def state_dict(self) -> dict:
         """Tensors only; each world's series up to its current step."""
@@ -189,9 +205,9 @@ class EpisodeRecorder:
             "started": self.started,
             "closing": torch.from_numpy(self.closing.copy()),
             "has_intent": self.has_intent,
+            **self.signals.state_dict(self.steps),
             # plain data (rows, case files' text): a checkpoint loads with torch's weights_only
-            "beyond": [{"row": e.row, "collided": e.collided, "case": e.case.to_json() if e.case else None}
-                       for e in self.beyond],
+            "beyond": [_beyond_state(e) for e in self.beyond],
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -209,8 +225,28 @@ class EpisodeRecorder:
         self.started = int(state["started"])
         self.closing = state["closing"].numpy().copy()
         self.has_intent = bool(state.get("has_intent", True))
-        self.beyond = [FinishedEpisode(row=dict(e["row"]), case=_case_of(e["case"]), collided=bool(e["collided"]))
-                       for e in state.get("beyond", [])]  # a checkpoint from before 0.5.0 has none
+        self.signals.load_state_dict(state)
+        self.beyond = [_beyond_of(e) for e in state.get("beyond", [])]  # a checkpoint from before 0.5.0 has none
+
+
+def _beyond_state(e: FinishedEpisode) -> dict:
+    """An episode past the quota as a checkpoint keeps it (plain data: it loads with weights_only)."""
+    return {"row": e.row, "collided": e.collided, "case": e.case.to_json() if e.case else None,
+            **({"violated": True} if e.violated else {})}
+
+
+def _beyond_of(e: dict) -> FinishedEpisode:
+    """`_beyond_state`'s episode again."""
+    return FinishedEpisode(row=dict(e["row"]), case=_case_of(e["case"]), collided=bool(e["collided"]),
+                           violated=bool(e.get("violated", False)))
+
+
+def _judged(recorder: EpisodeRecorder, case: Case, robustness: dict[str, float], collided: bool) -> Case:
+    """`case` with the run's requirements and their robustness (unchanged in a run without any)."""
+    if not recorder.requirements:
+        return case
+    judged = {r.name: {"formula": r.formula, "robustness": robustness[r.name]} for r in recorder.requirements}
+    return dataclasses.replace(case, collided=collided, requirements=judged)
 
 
 def _episode_case(recorder: EpisodeRecorder, r: int, index: int, step: Step, impact_speed_mps: float) -> Case:
