@@ -23,6 +23,7 @@ nav:
       - The follower zoo: zoo.md
   - Results:
       - Attack method power: power.md
+      - The learned adversary a2c: a2c.md
       - The paper's grid: grid.md
       - Campaigns: campaigns.md
       - What the collisions mean: analysis.md
