@@ -33,6 +33,10 @@ nav:
       - Throughput: performance.md
       - Where a packed run's time goes: profile.md
   - Run reports:
+      - power, a2c strong paper: power_a2c/power.md
+      - campaign a2c [12, 35]: campaign_a2c/report.md
+      - a2c ablation: a2c/ablation.md
+      - a2c vs SB3 A2C: a2c/sb3_a2c_acc_iso15622_seed1.md
       - power, every method: power/power.md
       - power, targets: power_targets/power.md
       - power, targets (paper): power_targets_paper/power.md
