@@ -108,7 +108,8 @@ def main(argv: list[str] | None = None) -> None:
         print(
             f"{policy:>5}: {len(episodes)} episodes vs {args.follower}: lead speed std within an episode "
             f"{spread:.2f} m/s, largest 10 s speed drop {drops:.2f} m/s (mean), min t_h mean {low.mean():.3f} s, "
-            f"lowest {low.min():.3f} s, episodes below 1 s {int((low < 1.0).sum())}, collisions {int(trace['crash'].sum())}"
+            f"lowest {low.min():.3f} s, episodes below 1 s {int((low < 1.0).sum())}, "
+            f"collisions {int(trace['crash'].sum())}"
         )
         if policy != "a2c":
             continue

@@ -75,7 +75,8 @@ def test_every_method_writes_the_run_format_and_resumes_exactly(tmp_path, method
 
 
 def test_unknown_methods_and_bad_budgets_are_refused(tmp_path, capsys):
-    with pytest.raises(MjarlError, match="unknown adversary 'nope'; available: paper, a2c, random, scripted, cem, strong"):
+    known = "paper, a2c, random, scripted, cem, strong"
+    with pytest.raises(MjarlError, match=f"unknown adversary 'nope'; available: {known}"):
         AttackConfig(adversary="nope")
     for bad in (
         {"episodes": 0},

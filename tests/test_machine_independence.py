@@ -1,8 +1,8 @@
 """mjarl's shipped numerics give the same bytes whatever kernels the CPU selects.
 
 tests/numerics_probe.py runs a short `paper` attack (against `rl`), a short `a2c` attack (against `rl`), a
-short `strong` attack (against the zoo's ACC) and a drive of each follower of the goldens (rl, il, il_naturalistic and zoo followers) in a
-fresh process, once as this machine chooses its kernels and once with
+short `strong` attack (against the zoo's ACC) and a drive of each follower of the goldens (rl, il,
+il_naturalistic and zoo followers) in a fresh process, once as this machine chooses its kernels and once with
 other choices forced, the way another CPU would make them: OpenBLAS's Prescott kernels, numpy without its
 AVX2 (x86-64-v3) loops, ATen's default (non-vectorised) capability, MKL's compatible code path, glibc's
 libm without its FMA variants. The results must be equal, byte for byte; the canaries (numpy's matmul
