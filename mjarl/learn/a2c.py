@@ -172,6 +172,20 @@ def _outcomes(steps: list, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
     return next_obs, rewards, ended, truncated
 
 
+def restore_learner(learners, state: dict, index: int, extra: tuple = ()) -> None:
+    """Learner `index`'s row of a stacked learner (`A2CLearners`, `held_a2c.HeldA2C`) from its `state_dict`:
+    networks, RMSProp statistics (and the `extra` (params, key) tables), sampler, update count, LSTM state."""
+    tables = ((learners.actor, "actor"), (learners.critic, "critic"), (learners.actor_opt.square_avg, "actor_opt"),
+              (learners.critic_opt.square_avg, "critic_opt"), *extra)
+    for target, key in tables:
+        for name in target:
+            target[name][index] = state[key][name].numpy()
+    learners.samplers[index].bit_generator.state = json.loads(state["sampler"])
+    learners.updates[index] = int(state["updates"])
+    for mine, saved in zip(learners.state, state["lstm"], strict=True):
+        mine[index] = saved.numpy()
+
+
 class A2CLearners:
     """L A2C learners, learner i driving the agent's car in every world of `arenas[i]` (all arenas of one
     world count and action range), seeded `seeds[i]`. Each learner's numbers are those it computes alone."""
@@ -303,17 +317,8 @@ class A2CLearners:
         """Restore `state_dict(index)`'s output into learner `index`."""
         if state.get("numerics") != VERSION:
             raise ValueError(f"an A2C state of numerics {state.get('numerics', 'paper v1')!r}; this is {VERSION!r}")
-        for target, saved in ((self.actor, state["actor"]), (self.critic, state["critic"]),
-                              (self.actor_opt.square_avg, state["actor_opt"]),
-                              (self.critic_opt.square_avg, state["critic_opt"]),
-                              (self.actor_opt.buffer, state["actor_momentum"]),
-                              (self.critic_opt.buffer, state["critic_momentum"])):
-            for name in target:
-                target[name][index] = saved[name].numpy()
-        self.samplers[index].bit_generator.state = json.loads(state["sampler"])
-        self.updates[index] = int(state["updates"])
-        for mine, saved in zip(self.state, state["lstm"], strict=True):
-            mine[index] = saved.numpy()
+        restore_learner(self, state, index, ((self.actor_opt.buffer, "actor_momentum"),
+                                             (self.critic_opt.buffer, "critic_momentum")))
         self.obs[index], self.starts[index] = state["obs"].numpy(), state["starts"].numpy()
 
 

@@ -41,7 +41,7 @@ import torch
 
 from mjarl.episodes.arena import Arena
 from mjarl.errors import ConfigError, check_number
-from mjarl.learn.a2c import gaussian_entropy, policy_loss_grads, scale_obs
+from mjarl.learn.a2c import gaussian_entropy, policy_loss_grads, restore_learner, scale_obs
 from mjarl.nn import exact, nets, stacked
 
 ACTIONS = ("target_speed", "accel")
@@ -415,18 +415,7 @@ class HeldA2C:
         """Restore `state_dict(index)` into learner `index`."""
         if state.get("numerics") != VERSION:
             raise ValueError(f"an a2c state of {state.get('numerics')!r}; this is {VERSION!r}")
-        for target, saved in (
-            (self.actor, state["actor"]),
-            (self.critic, state["critic"]),
-            (self.actor_opt.square_avg, state["actor_opt"]),
-            (self.critic_opt.square_avg, state["critic_opt"]),
-        ):
-            for name in target:
-                target[name][index] = saved[name].numpy()
-        self.samplers[index].bit_generator.state = json.loads(state["sampler"])
-        self.updates[index] = int(state["updates"])
-        for mine, saved in zip(self.state, state["lstm"], strict=True):
-            mine[index] = saved.numpy()
+        restore_learner(self, state, index)
         self.starts[index], self.record[index] = state["starts"].numpy(), state["record"].numpy()
         self.noise[index], self.noise_age[index] = state["noise"].numpy(), state["noise_age"].numpy()
 
