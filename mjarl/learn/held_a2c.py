@@ -243,7 +243,7 @@ class HeldA2C:
             0.0
             if config.action == "target_speed"
             else float(
-                np.clip((2 * 0.0 - self.accel_low - self.accel_high) / (self.accel_high - self.accel_low), -0.9, 0.9)
+                np.clip((-self.accel_low - self.accel_high) / (self.accel_high - self.accel_low), -0.9, 0.9)
             )
         )
         self.actor, self.critic, self.samplers = _initial(config, seeds, mid_x)
