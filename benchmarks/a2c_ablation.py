@@ -69,6 +69,14 @@ VARIANTS: dict[str, dict] = {
     "self-imitation, 8 steps per update": {"imitation_steps": 8},
     "self-imitation, centred, head 0.01": {"self_imitation": True, "centred_observations": True,
                                            "mean_head_gain": 0.01},
+    # v2 variants tried against acc_iso15622 in [17, 35], the cell v2 missed (docs/a2c.md)
+    "v2, an update every 4 decisions": {"n_decisions": 4},
+    "v2, lr 3e-3": {"actor_lr": 3e-3, "critic_lr": 3e-3},
+    "v2, exploration kept 20 s": {"noise_hold_s": 20.0},
+    "v2, gamma 0.99 per decision": {"gamma": 0.99},
+    "v2, decisions of 2 s": {"decision_s": 2.0, "n_decisions": 4},
+    "v2, exploration kept 5 s": {"noise_hold_s": 5.0},
+    "v2, exploration kept 5 s, lr 3e-3": {"noise_hold_s": 5.0, "actor_lr": 3e-3, "critic_lr": 3e-3},
 }
 FOLLOWERS = ("acc_iso15622", "il_flaw", "reaction_delay")
 
