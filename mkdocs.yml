@@ -25,8 +25,7 @@ nav:
   - Results:
       - Attack method power: power.md
       - The learned adversary a2c: a2c.md
-      - The paper's grid: grid.md
-      - Campaigns: campaigns.md
+      - Campaigns and the paper's grid: campaigns.md
       - What the collisions mean: analysis.md
       - Plausibility of the lead: plausibility.md
       - Crash rates and reference drivers: rates.md
@@ -34,27 +33,16 @@ nav:
       - Throughput: performance.md
       - Where a packed run's time goes: profile.md
   - Run reports:
-      - power, a2c strong paper: power_a2c/power.md
+      - power, a2c and strong on the zoo in [12, 35]: power_a2c/power.md
+      - power, a2c and strong on the zoo in the other ranges: power_a2c_ranges/power.md
       - campaign a2c [12, 35]: campaign_a2c/report.md
+      - campaign quick: campaign_quick/report.md
       - a2c ablation: a2c/ablation.md
       - a2c tuning round: a2c/tuning.md
       - a2c vs SB3 A2C and PPO: a2c/sb3_summary.md
-      - power, a2c strong paper, acc_iso15622 in [12, 30] and [17, 35]: power_acc/power.md
-      - power, every method: power/power.md
-      - power, targets: power_targets/power.md
-      - power, targets (paper): power_targets_paper/power.md
-      - power, other ranges: power_ranges/power.md
-      - power, targets in other ranges: power_targets_ranges/power.md
-      - power, targets in other ranges (abs_40ms): power_targets_ranges_abs/power.md
-      - power, strong v4 in [12, 30]: power_12_30/power.md
-      - power, strong v4 crashable cells: power_cells/power.md
-      - power, strong v4 on the zoo: power_zoo/power.md
-      - power, strong v4 on il and rl: power_nn/power.md
-      - grid report: grid/report.md
-      - campaign rl [17, 30]: campaign_rl_17_30/report.md
-      - campaign weak [17, 30]: campaign_weak_17_30/report.md
-      - campaign il [12, 35]: campaign_il_12_35/report.md
-      - campaign il [17, 30]: campaign_il_17_30/report.md
-      - campaign il [17, 30], lr 1e-3: campaign_il_17_30_lr1e-3/report.md
-      - campaign il [17, 30], 4 worlds: campaign_il_17_30_w4/report.md
+      - power, a2c and strong, acc_iso15622 in [12, 30] and [17, 35]: power_acc/power.md
+      - power, every method (quick): power_quick/power.md
+      - power, strong on the zoo: power_zoo/power.md
+      - power, strong on acc_iso15622 in [12, 30]: power_12_30/power.md
+      - power, strong on il and rl: power_nn/power.md
       - packing curves: packing/packing_curves.md

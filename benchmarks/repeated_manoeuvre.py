@@ -1,13 +1,13 @@
 """One fixed manoeuvre (`strategies.Manoeuvre`), repeated cycle after cycle in every world, against a
 follower at fixed frictions: does the repetition itself crash it, and when? This is the measurement behind
-`StrongConfig.repeats` (docs/power.md, section 2d).
+`StrongConfig.repeats` (docs/power.md, section 3).
 
     python benchmarks/repeated_manoeuvre.py acc_iso15622 --lead-speeds 12 30 --friction 0.65 0.8 1.0 \
         --theta 0.98,2.26,0.95,0.99,2.81,0,0.75,3.32,1,0,2.44
     python benchmarks/repeated_manoeuvre.py --smoke     # 2 worlds, 5 s, mu 0.4: that it runs
 
 --theta: the 11 parameters, SI, in the order of `strategies.MANOEUVRE_PARAMS` (the example is the best
-manoeuvre `strong` v3 found in seed 4 of the run of docs/power_targets_ranges_abs/power.md, read from its checkpoint).
+manoeuvre `strong` v3 found in seed 4 of its run against `acc_iso15622` in [12, 30], read from its checkpoint).
 """
 
 import argparse

@@ -1,5 +1,5 @@
 """Followers `strong` v4 was not tuned on (variants of zoo designs with other parameters), for checking an
-attack method beyond the zoo (docs/power.md, section 2e). As `module:factory` followers:
+attack method beyond the zoo (docs/power.md, section 4). As `module:factory` followers:
 
     PYTHONPATH=benchmarks mjarl power --preset full --methods strong \
         --followers unseen_followers:acc_damped unseen_followers:delay_1s --lead-speeds 12-35 \
