@@ -35,5 +35,6 @@ def test_no_result_folder_is_named_by_a_version():
 
 def test_every_result_folder_is_cited_by_a_page():
     texts = "\n".join(p.read_text() for p in [ROOT / "README.md", ROOT / "mkdocs.yml", *DOCS.rglob("*.md")])
-    uncited = [d.name for d in sorted(DOCS.iterdir()) if d.is_dir() and not re.search(rf"\b{re.escape(d.name)}/", texts)]
+    folders = [d.name for d in sorted(DOCS.iterdir()) if d.is_dir()]
+    uncited = [name for name in folders if not re.search(rf"\b{re.escape(name)}/", texts)]
     assert uncited == [], "folders of docs/ that no page cites: remove them or say on a page what they hold"

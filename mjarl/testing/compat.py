@@ -25,7 +25,8 @@ What mjarl still reads, and what it refuses with a message that says why:
 
 Support window (`SUPPORT_WINDOW`): a folder, case or checkpoint of any mjarl from 0.1.0 on is read (its
 start stays at 0.1.0: the paper's runs of 0.1.0 are the reference experiment, and tests/data holds a 0.1.0
-run that must resume, `mjarl migrate` or not, so no reader is below the window yet); where
+run that must still be read, to be refused by its learner's version, `mjarl migrate` or not, so no reader is
+below the window yet); where
 its results were computed by an algorithm that has changed since (a method's `version`), it is refused,
 never resumed or reported as today's. `mjarl migrate FOLDER` rewrites a run folder inside the window in
 today's format (`mjarl.testing.migrate`), keeping what it replaced, so that a folder migrated before a
