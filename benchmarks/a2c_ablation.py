@@ -77,6 +77,8 @@ VARIANTS: dict[str, dict] = {
     "v2, decisions of 2 s": {"decision_s": 2.0, "n_decisions": 4},
     "v2, exploration kept 5 s": {"noise_hold_s": 5.0},
     "v2, exploration kept 5 s, lr 3e-3": {"noise_hold_s": 5.0, "actor_lr": 3e-3, "critic_lr": 3e-3},
+    "v2, exploration kept 3 s": {"noise_hold_s": 3.0},
+    "v2, exploration kept 3 s, lr 3e-3": {"noise_hold_s": 3.0, "actor_lr": 3e-3, "critic_lr": 3e-3},
 }
 FOLLOWERS = ("acc_iso15622", "il_flaw", "reaction_delay")
 
