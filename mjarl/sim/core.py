@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 from collections.abc import Callable
 
 import mujoco
@@ -18,20 +19,17 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from mjarl.errors import ConfigError, MjarlError
+from mjarl.sim import kernels
+from mjarl.sim.kernels import HEADWAY_MAX_S, HEADWAY_SPEED_FLOOR_MPS  # defined there: the kernels compile them in
 from mjarl.sim.spec import TaskSpec
 from mjarl.sim.vehicle import (
     UD_ACCEL_CMD,
     UD_SPEED_START,
     ControllerConfig,
     HighwayModel,
-    apply_controller,
     load_highway,
 )
 
-HEADWAY_SPEED_FLOOR_MPS = 0.5
-"""t_h = gap / max(v_f, this): keeps t_h finite and continuous for a stopped or reversing follower."""
-HEADWAY_MAX_S = 100.0
-"""t_h is capped here: a very slow follower far behind has headway 'plenty', not 'thousands of s'."""
 INVERSE_HEADWAY_CAP = 100.0
 """The paper's reward cap: min(1/t_h, 100)."""
 
@@ -105,24 +103,16 @@ def headway(gap_m: np.ndarray, follower_speed_mps: np.ndarray) -> np.ndarray:
 
 
 def observe(hm: HighwayModel, sim: SimArrays, control_timestep_s: float) -> Observation:
-    """Observation of every world from its simulation state."""
-    fol, lead = hm.follower, hm.lead
-    v_f = sim.qvel[:, fol.qvel_x]
-    v_l = sim.qvel[:, lead.qvel_x]
-    x_f = fol.chassis_x0_m + sim.qpos[:, fol.qpos_x]
-    x_l = lead.chassis_x0_m + sim.qpos[:, lead.qpos_x]
-    gap = (x_l - lead.half_length_m) - (x_f + fol.half_length_m)
-    return Observation(
-        follower_speed_mps=v_f.copy(),
-        follower_accel_mps2=(v_f - sim.userdata[:, UD_SPEED_START["follower"]]) / control_timestep_s,
-        relative_speed_mps=v_l - v_f,
-        gap_m=gap,
-        headway_s=headway(gap, v_f),
-        lead_speed_mps=v_l.copy(),
-        lead_accel_mps2=(v_l - sim.userdata[:, UD_SPEED_START["lead"]]) / control_timestep_s,
-        friction=sim.pair_friction[:, lead.tyre_pairs[0], 0].copy(),
-        collision=sim.sensordata[:, hm.rear_end_sensor] > 0,
-    )
+    """Observation of every world from its simulation state (one kernel call, `mjarl.sim.kernels.observe`;
+    the fields are rows of one new buffer, so an observation never changes after it is made)."""
+    n = sim.qpos.shape[0]
+    out = np.empty((len(kernels.OBS_ROWS), n))
+    collision = np.empty(n, dtype=bool)
+    cars_i, cars_f = hm.kernel_tables
+    kernels.observe(sim.qpos, sim.qvel, sim.userdata, sim.sensordata, sim.pair_friction, cars_i, cars_f,
+                    hm.rear_end_sensor, control_timestep_s, out, collision)
+    v_f, a_f, v_rel, t_h, gap, v_l, a_l, friction = out  # kernels.OBS_ROWS
+    return Observation(v_f, a_f, v_rel, gap, t_h, v_l, a_l, friction, collision)
 
 
 def check_accel(value: ArrayLike, num_worlds: int, name: str) -> np.ndarray:
@@ -153,8 +143,15 @@ class CommandLimits:
 
     @classmethod
     def of(cls, spec: TaskSpec) -> CommandLimits:
-        return cls(spec.lead_accel_mps2, spec.lead_speed_mps, spec.follower_accel_mps2, spec.control_timestep_s,
-                   spec.brakes == "abs")
+        """The limits of one task (made once per task: `_limits_of`)."""
+        return _limits_of(spec)
+
+    @functools.cached_property
+    def table(self) -> np.ndarray:
+        """(1 or N, 6) rows [lead a_min, a_max, v_min, v_max, follower a_min, a_max], as the kernels read them."""
+        columns = [*self.lead_accel_mps2, *self.lead_speed_mps, *self.follower_accel_mps2]
+        return np.ascontiguousarray(np.broadcast_arrays(*[np.asarray(c, dtype=np.float64) for c in columns]),
+                                    dtype=np.float64).reshape(6, -1).T.copy()
 
     @classmethod
     def of_rows(cls, specs: list[TaskSpec], counts: list[int]) -> CommandLimits | None:
@@ -171,16 +168,22 @@ class CommandLimits:
                    specs[0].control_timestep_s, specs[0].brakes == "abs")
 
 
+@functools.lru_cache(maxsize=64)
+def _limits_of(spec: TaskSpec) -> CommandLimits:
+    return CommandLimits(spec.lead_accel_mps2, spec.lead_speed_mps, spec.follower_accel_mps2,
+                         spec.control_timestep_s, spec.brakes == "abs")
+
+
 def limit_lead_accel(spec: TaskSpec | CommandLimits, accel_mps2: np.ndarray, lead_speed_mps: np.ndarray) -> np.ndarray:
     """The lead's plausibility limits: acceleration within the task's range, and no more than keeps the
-    speed inside the task's speed range by the end of the control step (never a teleport)."""
+    speed inside the task's speed range by the end of the control step (never a teleport):
+    clip(a, clip((v_min - v) / dt, a_min, a_max), clip((v_max - v) / dt, a_min, a_max))."""
     limits = spec if isinstance(spec, CommandLimits) else CommandLimits.of(spec)
-    a_min, a_max = limits.lead_accel_mps2
-    v_min, v_max = limits.lead_speed_mps
-    dt = limits.control_timestep_s
-    low = np.clip((v_min - lead_speed_mps) / dt, a_min, a_max)
-    high = np.clip((v_max - lead_speed_mps) / dt, a_min, a_max)
-    return np.clip(accel_mps2, low, high)
+    accel = np.asarray(accel_mps2, dtype=np.float64)
+    out = np.empty(len(accel))
+    kernels.lead_limits(accel, np.asarray(lead_speed_mps, dtype=np.float64), limits.table,
+                        limits.control_timestep_s, out)
+    return out
 
 
 def apply_actions(
@@ -192,18 +195,14 @@ def apply_actions(
     follower_accel_mps2: np.ndarray,
 ) -> None:
     """Limit both commands, remember them and the speeds at the step start, and set the wheel actions
-    (with the task's brakes: locking, or anti-lock limited by each world's road friction)."""
+    (with the task's brakes: locking, or anti-lock limited by each world's road friction): one call of
+    `mjarl.sim.kernels.apply_commands` for every world."""
     limits = spec if isinstance(spec, CommandLimits) else CommandLimits.of(spec)
-    lead_speed = sim.qvel[:, hm.lead.qvel_x]
-    lead_cmd = limit_lead_accel(limits, lead_accel_mps2, lead_speed)
-    follower_cmd = np.clip(follower_accel_mps2, *limits.follower_accel_mps2)
-    for car, cmd in (("lead", lead_cmd), ("follower", follower_cmd)):
-        address = hm.cars[car]
-        sim.userdata[:, UD_SPEED_START[car]] = sim.qvel[:, address.qvel_x]
-        tyre_friction = sim.pair_friction[:, address.tyre_pairs, 0] if limits.abs_brakes else None
-        sim.userdata[:, UD_ACCEL_CMD[car]] = apply_controller(
-            address, cmd, sim.ctrl, sim.dof_frictionloss, controller, abs_friction=tyre_friction
-        )
+    cars_i, cars_f = hm.kernel_tables
+    kernels.apply_commands(sim.qvel, sim.ctrl, sim.userdata, sim.dof_frictionloss, sim.pair_friction,
+                           np.asarray(lead_accel_mps2, dtype=np.float64),
+                           np.asarray(follower_accel_mps2, dtype=np.float64), limits.table, limits.control_timestep_s,
+                           cars_i, cars_f, controller.kernel_params, limits.abs_brakes)
 
 
 def reward(spec: TaskSpec, obs: Observation) -> np.ndarray:

@@ -14,11 +14,11 @@ import mujoco
 import numpy as np
 
 from mjarl.errors import ConfigError, MjarlError
-from mjarl.sim import resources, views
+from mjarl.sim import kernels, resources, views
+from mjarl.sim.kernels import GRAVITY_MPS2
 
 CARS = ("follower", "lead")
 WHEELS = ("fl", "fr", "rl", "rr")  # front wheels first: brake shares index by this order
-GRAVITY_MPS2 = 9.81
 
 # Per-world controller memory kept in MjData.userdata, so that it is part of the simulation state that
 # resets, checkpoints and replays carry (a Task holds no simulator state).
@@ -135,6 +135,11 @@ class HighwayModel:
         """MuJoCo timestep in seconds."""
         return float(self.model.opt.timestep)
 
+    @functools.cached_property
+    def kernel_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """Both cars' addresses and constants as the kernels read them (`mjarl.sim.kernels.tables`)."""
+        return kernels.tables([self.follower, self.lead])
+
 
 @functools.lru_cache(maxsize=4)
 def load_highway(xml_path: str | None = None) -> HighwayModel:
@@ -189,6 +194,14 @@ class ControllerConfig:
         if not 0.0 < self.abs_grip_fraction <= 1.0:
             raise ConfigError(f"abs_grip_fraction must be in (0, 1], got {self.abs_grip_fraction}")
 
+    @functools.cached_property
+    def kernel_params(self) -> np.ndarray:
+        """[max accel, max decel, ABS grip fraction, brake share of each wheel (WHEELS order)], as the
+        controller kernel (`mjarl.sim.kernels`) reads them."""
+        share = self.front_brake_share
+        return np.array([self.max_accel_mps2, self.max_decel_mps2, self.abs_grip_fraction,
+                         *([share / 2] * 2 + [(1 - share) / 2] * 2)])
+
 
 def apply_controller(
     car: CarAddress,
@@ -218,18 +231,10 @@ def apply_controller(
     the limit once per control step; a wheel that a passing load dip locks spins up again, since its
     brake is below what the sliding tyre pulls it with.
     """
-    accel = np.clip(accel_cmd_mps2, -config.max_decel_mps2, config.max_accel_mps2)
-    force_n = car.effective_mass_kg * accel  # total longitudinal force wanted at the contact patches
-    drive_torque = np.maximum(force_n, 0.0) * (car.wheel_radius_m / len(WHEELS))
-    ctrl[:, car.actuators] = drive_torque[:, None]
-    brake_torque = np.maximum(-force_n, 0.0) * car.wheel_radius_m
-    share = np.array([config.front_brake_share / 2] * 2 + [(1 - config.front_brake_share) / 2] * 2)
-    dof_frictionloss[:, car.wheel_qvel] = brake_torque[:, None] * share[None, :]
-    if abs_friction is not None:
-        grip = config.abs_grip_fraction
-        decel = np.minimum(np.maximum(-accel, 0.0), grip * abs_friction.min(axis=1) * GRAVITY_MPS2)
-        load = car.static_wheel_load_n[None, :] + np.outer(decel, [1, 1, -1, -1]) * car.load_transfer_n_per_mps2
-        limit = grip * abs_friction * np.maximum(load, 0.0) * car.wheel_radius_m
-        limit += (car.wheel_inertia_kgm2 / car.wheel_radius_m) * decel[:, None]
-        dof_frictionloss[:, car.wheel_qvel] = np.minimum(dof_frictionloss[:, car.wheel_qvel], limit)
-    return accel
+    accel = np.asarray(accel_cmd_mps2, dtype=np.float64)
+    out = np.empty(len(accel))
+    car_i, car_f = kernels.tables([car])
+    mu = np.zeros((len(accel), 4)) if abs_friction is None else np.asarray(abs_friction, dtype=np.float64)
+    kernels.controller(car_i[0], car_f[0], config.kernel_params, accel, ctrl, dof_frictionloss, mu,
+                       abs_friction is not None, out)
+    return out

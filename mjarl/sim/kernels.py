@@ -1,0 +1,193 @@
+"""Compiled per-step kernels of the core: the lead's limits, the longitudinal controller and the observation,
+each one loop over the worlds in one call (issue 32, item 4).
+
+They are the only implementation: `mjarl.sim.core.apply_actions`, `observe`, `limit_lead_accel` and
+`mjarl.sim.vehicle.apply_controller` call them for any number of worlds (one gym env, a `WorldBatch`, every
+row of a `PhysicsPack`, the dm_control `Physics`), so a world costs one call a step instead of a hundred
+numpy calls on arrays of one element.
+
+Same bytes as the numpy code they replace (tests/test_gym_episodes.py and the goldens check it):
+
+- every value is a chain of IEEE-754 basic operations (+, -, *, /, comparisons) in the order the numpy code
+  wrote them, compiled without `fastmath` (no reassociation, no fused multiply-add); there is no sum,
+  so no summation order to keep;
+- numpy's `maximum`, `minimum` and `clip` on x86-64 resolve ties between +0 and -0 as `_max`, `_min` and
+  `_clip` do here (the second operand of a tie; `clip` keeps x when it equals a bound), which keeps the
+  sign of a zero command, and with it the bytes of `ctrl` and `dof_frictionloss` in a saved state.
+
+Layouts (`tables`): per car, ints [qvel_x, qpos_x, wheel dofs x4, actuators x4, tyre pairs x4, userdata of
+its speed at the step start, userdata of its command] and floats [effective mass, wheel radius, wheel
+inertia, static wheel loads x4, load transfer per m/s^2, chassis x at qpos 0, half length]; car 0 is the
+follower, car 1 the lead. Limits: rows of [a_min, a_max, v_min, v_max] of the lead and [a_min, a_max] of the
+follower, one row for every world or one per world.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numba
+import numpy as np
+
+GRAVITY_MPS2 = 9.81
+"""Standard gravity, m/s^2 (`mjarl.sim.vehicle` re-exports it)."""
+FOLLOWER, LEAD = 0, 1
+QVEL_X, QPOS_X, WHEEL_DOFS, ACTUATORS, TYRE_PAIRS, UD_SPEED, UD_CMD = 0, 1, 2, 6, 10, 14, 15
+M_EFF, RADIUS, INERTIA, LOADS, TRANSFER, X0, HALF_LENGTH = 0, 1, 2, 3, 7, 8, 9
+OBS_ROWS = ("follower_speed_mps", "follower_accel_mps2", "relative_speed_mps", "headway_s", "gap_m",
+            "lead_speed_mps", "lead_accel_mps2", "friction")
+"""The rows of `observe`'s float output, in this order (the agent's [v_f, a_f, v_rel, t_h] first)."""
+HEADWAY_SPEED_FLOOR_MPS = 0.5
+"""t_h = gap / max(v_f, this): keeps t_h finite and continuous for a stopped or reversing follower."""
+HEADWAY_MAX_S = 100.0
+"""t_h is capped here: a very slow follower far behind has headway 'plenty', not 'thousands of s'.
+(Both are `mjarl.sim.core`'s, defined here so that the kernels that compile them in import nothing of mjarl.)"""
+
+
+def _jit(fn: Callable[..., Any]) -> Any:
+    """`numba.njit` with IEEE semantics (no fastmath; numpy's error model), cached on disk where it can be."""
+    try:
+        return numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True)(fn)
+    except RuntimeError:  # no writable cache location: compile in memory each run
+        return numba.njit(cache=False, fastmath=False, error_model="numpy", nogil=True)(fn)
+
+
+def _inline(fn: Callable[..., Any]) -> Any:
+    return numba.njit(inline="always", fastmath=False, error_model="numpy")(fn)
+
+
+@_inline
+def _max(a: float, b: float) -> float:
+    """np.maximum(a, b) for non-NaN floats: a tie gives b."""
+    return a if a > b else b
+
+
+@_inline
+def _min(a: float, b: float) -> float:
+    """np.minimum(a, b) for non-NaN floats: a tie gives b."""
+    return a if a < b else b
+
+
+@_inline
+def _clip(x: float, low: float, high: float) -> float:
+    """np.clip(x, low, high) for non-NaN floats."""
+    v = low if low > x else x
+    return high if high < v else v
+
+
+@_inline
+def _lead_limit(accel: float, speed: float, a_min: float, a_max: float, v_min: float, v_max: float,
+                dt: float) -> float:
+    low = _clip((v_min - speed) / dt, a_min, a_max)
+    high = _clip((v_max - speed) / dt, a_min, a_max)
+    return _clip(accel, low, high)
+
+
+@_inline
+def _controller(i: int, car_i: np.ndarray, car_f: np.ndarray, cfg: np.ndarray, cmd: float, ctrl: np.ndarray,
+                dof_frictionloss: np.ndarray, mu0: float, mu1: float, mu2: float, mu3: float,
+                anti_lock: bool) -> float:
+    """One car's wheel actions in world i (see `mjarl.sim.vehicle.apply_controller`); the clipped command."""
+    accel = _clip(cmd, -cfg[1], cfg[0])
+    radius = car_f[RADIUS]
+    force = car_f[M_EFF] * accel
+    drive = _max(force, 0.0) * (radius / 4.0)
+    for j in range(4):
+        ctrl[i, car_i[ACTUATORS + j]] = drive
+    brake = _max(-force, 0.0) * radius
+    grip = decel = inertia_term = 0.0
+    if anti_lock:
+        grip = cfg[2]
+        decel = _min(_max(-accel, 0.0), grip * _min(_min(_min(mu0, mu1), mu2), mu3) * GRAVITY_MPS2)
+        inertia_term = (car_f[INERTIA] / radius) * decel
+    for j in range(4):
+        torque = brake * cfg[3 + j]
+        if anti_lock:
+            mu = mu0 if j == 0 else (mu1 if j == 1 else (mu2 if j == 2 else mu3))
+            sign = 1.0 if j < 2 else -1.0
+            load = car_f[LOADS + j] + (decel * sign) * car_f[TRANSFER]
+            limit = grip * mu * _max(load, 0.0) * radius
+            limit = limit + inertia_term
+            torque = _min(torque, limit)
+        dof_frictionloss[i, car_i[WHEEL_DOFS + j]] = torque
+    return accel
+
+
+@_jit
+def controller(car_i: np.ndarray, car_f: np.ndarray, cfg: np.ndarray, cmd: np.ndarray, ctrl: np.ndarray,
+               dof_frictionloss: np.ndarray, tyre_mu: np.ndarray, anti_lock: bool, out: np.ndarray) -> None:
+    """`mjarl.sim.vehicle.apply_controller` for one car in every world: out[i] the clipped command;
+    `tyre_mu` (N, 4) each tyre's road friction, read only with `anti_lock`."""
+    for i in range(cmd.shape[0]):
+        if anti_lock:
+            mu0, mu1, mu2, mu3 = tyre_mu[i, 0], tyre_mu[i, 1], tyre_mu[i, 2], tyre_mu[i, 3]
+        else:
+            mu0 = mu1 = mu2 = mu3 = 0.0
+        out[i] = _controller(i, car_i, car_f, cfg, cmd[i], ctrl, dof_frictionloss, mu0, mu1, mu2, mu3, anti_lock)
+
+
+@_jit
+def lead_limits(accel: np.ndarray, speed: np.ndarray, limits: np.ndarray, dt: float, out: np.ndarray) -> None:
+    """`mjarl.sim.core.limit_lead_accel` in every world (`limits`: one row, or one per world)."""
+    per_world = limits.shape[0] > 1
+    for i in range(accel.shape[0]):
+        r = i if per_world else 0
+        out[i] = _lead_limit(accel[i], speed[i], limits[r, 0], limits[r, 1], limits[r, 2], limits[r, 3], dt)
+
+
+@_jit
+def apply_commands(qvel: np.ndarray, ctrl: np.ndarray, userdata: np.ndarray, dof_frictionloss: np.ndarray,
+                   pair_friction: np.ndarray, lead_cmd: np.ndarray, follower_cmd: np.ndarray, limits: np.ndarray,
+                   dt: float, cars_i: np.ndarray, cars_f: np.ndarray, cfg: np.ndarray, anti_lock: bool) -> None:
+    """`mjarl.sim.core.apply_actions` in every world: limit both commands, keep them and both speeds at
+    the step start in userdata, and write both cars' wheel actions."""
+    per_world = limits.shape[0] > 1
+    for i in range(lead_cmd.shape[0]):
+        r = i if per_world else 0
+        lead_speed = qvel[i, cars_i[LEAD, QVEL_X]]
+        cmds = (_lead_limit(lead_cmd[i], lead_speed, limits[r, 0], limits[r, 1], limits[r, 2], limits[r, 3], dt),
+                _clip(follower_cmd[i], limits[r, 4], limits[r, 5]))
+        for car in (LEAD, FOLLOWER):
+            car_i, car_f = cars_i[car], cars_f[car]
+            userdata[i, car_i[UD_SPEED]] = qvel[i, car_i[QVEL_X]]
+            p = TYRE_PAIRS
+            userdata[i, car_i[UD_CMD]] = _controller(
+                i, car_i, car_f, cfg, cmds[0] if car == LEAD else cmds[1], ctrl, dof_frictionloss,
+                pair_friction[i, car_i[p], 0], pair_friction[i, car_i[p + 1], 0],
+                pair_friction[i, car_i[p + 2], 0], pair_friction[i, car_i[p + 3], 0], anti_lock)
+
+
+@_jit
+def observe(qpos: np.ndarray, qvel: np.ndarray, userdata: np.ndarray, sensordata: np.ndarray,
+            pair_friction: np.ndarray, cars_i: np.ndarray, cars_f: np.ndarray, sensor: int, dt: float,
+            out: np.ndarray, collision: np.ndarray) -> None:
+    """`mjarl.sim.core.observe` in every world: out (8, N) in `OBS_ROWS` order, collision (N,)."""
+    fol_i, fol_f, lead_i, lead_f = cars_i[FOLLOWER], cars_f[FOLLOWER], cars_i[LEAD], cars_f[LEAD]
+    for i in range(qpos.shape[0]):
+        v_f = qvel[i, fol_i[QVEL_X]]
+        v_l = qvel[i, lead_i[QVEL_X]]
+        x_f = fol_f[X0] + qpos[i, fol_i[QPOS_X]]
+        x_l = lead_f[X0] + qpos[i, lead_i[QPOS_X]]
+        gap = (x_l - lead_f[HALF_LENGTH]) - (x_f + fol_f[HALF_LENGTH])
+        out[0, i] = v_f
+        out[1, i] = (v_f - userdata[i, fol_i[UD_SPEED]]) / dt
+        out[2, i] = v_l - v_f
+        out[3, i] = _min(_max(gap, 0.0) / _max(v_f, HEADWAY_SPEED_FLOOR_MPS), HEADWAY_MAX_S)
+        out[4, i] = gap
+        out[5, i] = v_l
+        out[6, i] = (v_l - userdata[i, lead_i[UD_SPEED]]) / dt
+        out[7, i] = pair_friction[i, lead_i[TYRE_PAIRS], 0]
+        collision[i] = sensordata[i, sensor] > 0
+
+
+def tables(cars: list) -> tuple[np.ndarray, np.ndarray]:
+    """(ints (2, 16), floats (2, 10)) of `mjarl.sim.vehicle.CarAddress`es [follower, lead] (module docstring)."""
+    from mjarl.sim.vehicle import UD_ACCEL_CMD, UD_SPEED_START
+
+    ints = np.array([[car.qvel_x, car.qpos_x, *car.wheel_qvel, *car.actuators, *car.tyre_pairs,
+                      UD_SPEED_START[car.name], UD_ACCEL_CMD[car.name]] for car in cars], dtype=np.int64)
+    floats = np.array([[car.effective_mass_kg, car.wheel_radius_m, car.wheel_inertia_kgm2, *car.static_wheel_load_n,
+                        car.load_transfer_n_per_mps2, car.chassis_x0_m, car.half_length_m] for car in cars],
+                      dtype=np.float64)
+    return ints, floats
