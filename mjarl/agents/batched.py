@@ -20,7 +20,10 @@ from mjarl.sim.core import Observation
 
 
 def replies(drivers: list, observations: list[Observation]) -> list[np.ndarray]:
-    """`[driver.act(obs) for ...]`, the drivers of one batch key in one call."""
+    """`[driver.act(obs) for ...]`, the drivers of one batch key in one call (a single driver, a run
+    alone, is its own join: it acts as itself)."""
+    if len(drivers) == 1:
+        return [drivers[0].act(observations[0])]
     groups: dict[object, list[int]] = {}
     for i, driver in enumerate(drivers):
         inner = _inner(driver)

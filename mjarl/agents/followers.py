@@ -60,6 +60,7 @@ from mjarl.agents.controllers import FOLLOWERS
 from mjarl.agents.interface import FollowerError, FollowerFailed, has_interface, is_module, split_pin
 from mjarl.agents.learned import TRAINED
 from mjarl.agents.zoo import ZOO
+from mjarl.sim import kernels
 from mjarl.sim.core import Observation
 from mjarl.sim.rows import grow_rows
 
@@ -258,8 +259,10 @@ class GuardedFollower:
 
     def act(self, obs: Observation) -> np.ndarray:
         """The inner follower's commands, validated; non-finite ones are failures."""
-        with self.naming_errors():
+        try:
             raw = self.inner.act(obs)
+        except Exception as exc:
+            raise self._named(exc) from exc
         return self.check(obs, raw)
 
     @contextlib.contextmanager
@@ -269,27 +272,32 @@ class GuardedFollower:
         try:
             yield
         except Exception as exc:
-            if isinstance(exc, FollowerFailed):
-                raise
-            detail = str(exc).splitlines()[0] if str(exc) else ""
-            raise FollowerFailed(f"follower {self.name!r} raised {type(exc).__name__} in act(): {detail}") from exc
+            raise self._named(exc) from exc
+
+    def _named(self, exc: Exception) -> FollowerFailed:
+        if isinstance(exc, FollowerFailed):
+            return exc
+        detail = str(exc).splitlines()[0] if str(exc) else ""
+        return FollowerFailed(f"follower {self.name!r} raised {type(exc).__name__} in act(): {detail}")
 
     def check(self, obs: Observation, raw: object) -> np.ndarray:
         """`act`'s checks of the inner follower's reply `raw` to `obs` (`mjarl.agents.batched` asks the
-        inner followers of several arenas at once, then each guard checks its own)."""
+        inner followers of several arenas at once, then each guard checks its own): one kernel call
+        (`mjarl.sim.kernels.guard`) records the failures and clips and puts in the fallback."""
         n = len(obs.gap_m)
-        accel = np.asarray(raw, dtype=np.float64)
-        if accel.shape not in ((n,), (n, 1)):
-            raise FollowerFailed(f"follower {self.name!r} returned shape {accel.shape} for {n} worlds; "
-                                f"expected ({n},) or ({n}, 1)")
-        accel = accel.reshape(n).copy()
-        bad = ~np.isfinite(accel)
-        if bad.any():
-            self.failed[:n] |= bad
+        accel = np.array(raw, dtype=np.float64)  # a copy: the fallback goes into it, never into the reply
+        if accel.shape != (n,):
+            if accel.shape != (n, 1):
+                raise FollowerFailed(f"follower {self.name!r} returned shape {accel.shape} for {n} worlds; "
+                                     f"expected ({n},) or ({n}, 1)")
+            accel = accel.reshape(n)
+        count = self.accel_range_mps2 is not None and len(self.clipped) >= n
+        lo, hi = self.accel_range_mps2 if count else (0.0, 0.0)
+        if len(self.failed) < n:  # asked before it was reset for these worlds: no row to record a failure in
+            bad = ~np.isfinite(accel)
             accel[bad] = self.fallback_accel_mps2
-        if self.accel_range_mps2 is not None and len(self.clipped) >= n:
-            lo, hi = self.accel_range_mps2
-            self.clipped[:n] += (accel < lo) | (accel > hi)
+            return accel
+        kernels.guard(accel, self.failed, self.clipped, float(lo), float(hi), float(self.fallback_accel_mps2), count)
         return accel
 
 

@@ -32,6 +32,8 @@ Terminated on a rear-end collision (the contact sensor); truncated after `episod
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 
 import gymnasium as gym
 import numpy as np
@@ -85,6 +87,17 @@ def _info(obs: Observation) -> dict:
         "a_lead": obs.lead_accel_mps2.copy(),
         "friction": obs.friction.copy(),
         "collision": obs.collision.copy(),
+    }
+
+
+def _info_of_one(obs: Observation) -> dict:
+    """`_info` of a single world as Python scalars."""
+    return {
+        "x_rel": float(obs.gap_m[0]),
+        "v_lead": float(obs.lead_speed_mps[0]),
+        "a_lead": float(obs.lead_accel_mps2[0]),
+        "friction": float(obs.friction[0]),
+        "collision": bool(obs.collision[0]),
     }
 
 
@@ -142,22 +155,32 @@ class HighwayEnv(_OffscreenRender, gym.Env):
         if seed is not None:
             self.arena.seed(seed)
         obs = self.arena.reset()
-        return obs.agent_vector()[0], {k: v[0].item() for k, v in _info(obs).items()}
+        return obs.agent_vector()[0], _info_of_one(obs)
 
     def step(self, action):
-        """One 40 ms control step with the agent car's desired acceleration."""
-        if np.size(action) != 1:
-            raise ActionError(f"action must have shape (1,), got {np.shape(action)}")
-        action = check_accel(np.reshape(action, 1), 1, f"{self.task_spec.agent} acceleration action")
-        result = self.arena.step(np.clip(action, self.action_space.low, self.action_space.high))
-        info = {k: v[0].item() for k, v in _info(result.obs).items()}
+        """One 40 ms control step with the agent car's desired acceleration.
+
+        The per-step path is written for speed (issue 32): the action is checked once, clipped as a
+        float, and the returns are read out of the step's arrays without copies of copies."""
+        action = np.asarray(action, dtype=np.float64)
+        if action.size != 1:
+            raise ActionError(f"action must have shape (1,), got {action.shape}")
+        value = float(action.reshape(1)[0])
+        if not math.isfinite(value):
+            check_accel(action.reshape(1), 1, f"{self.task_spec.agent} acceleration action")  # raises, naming it
+        low, high = self._action_bounds
+        result = self.arena.step(np.array([min(max(value, low), high)]))
         return (
             result.obs.agent_vector()[0],
             float(result.reward[0]),
             bool(result.terminated[0]),
             bool(result.truncated[0]),
-            info,
+            _info_of_one(result.obs),
         )
+
+    @functools.cached_property
+    def _action_bounds(self) -> tuple[float, float]:
+        return float(self.action_space.low[0]), float(self.action_space.high[0])
 
     def render(self):
         """The current frame as (height, width, 3) uint8 RGB with render_mode "rgb_array", else None."""

@@ -211,16 +211,19 @@ class Arena:
         agent_accel_mps2 = checked_action(self, agent_accel_mps2)
         # after validation: a refused action must not advance the driver
         other = batched.replies([self.driver], [self.obs])[0] if reply is None else reply  # a pack of one
-        lead, follower = (agent_accel_mps2, other) if self.spec.agent == "lead" else (other, agent_accel_mps2)
-        return self.worlds.check_commands(lead, follower)
+        if not isinstance(self.driver, followers.GuardedFollower):  # a guard's reply is checked already
+            other = check_accel(other, self.num_worlds, f"{'follower' if self.spec.agent == 'lead' else 'lead'} "
+                                                        "acceleration")
+        return (agent_accel_mps2, other) if self.spec.agent == "lead" else (other, agent_accel_mps2)
 
     def end_step(self, obs: Observation) -> Step:
         """The outcome half of `step`, from the observation after the physics."""
         self.obs = obs
         self.episode_step += 1
-        terminated = self.obs.collision.copy()
         if isinstance(self.driver, followers.GuardedFollower):
-            terminated |= self.driver.failed
+            terminated = self.obs.collision | self.driver.failed
+        else:
+            terminated = self.obs.collision.copy()
         truncated = (self.episode_step >= self.spec.episode_steps) & ~terminated
         ud = self.worlds.sim.userdata
         return Step(obs=self.obs, reward=reward(self.spec, self.obs), terminated=terminated,

@@ -87,9 +87,12 @@ class Observation:
 
     def agent_vector(self) -> np.ndarray:
         """(N, 4) float32 [v_f, a_f, v_rel, t_h]: the adversary's (and RL follower's) observation."""
-        return np.stack(
-            [self.follower_speed_mps, self.follower_accel_mps2, self.relative_speed_mps, self.headway_s], axis=1
-        ).astype(np.float32)
+        out = np.empty((len(self.headway_s), 4), dtype=np.float32)
+        out[:, 0] = self.follower_speed_mps
+        out[:, 1] = self.follower_accel_mps2
+        out[:, 2] = self.relative_speed_mps
+        out[:, 3] = self.headway_s
+        return out
 
     def row(self, i: int) -> dict[str, float | bool]:
         """World i as a dict of Python scalars (for summaries and logs)."""
@@ -118,10 +121,11 @@ def observe(hm: HighwayModel, sim: SimArrays, control_timestep_s: float) -> Obse
 def check_accel(value: ArrayLike, num_worlds: int, name: str) -> np.ndarray:
     """Validate an acceleration command for N worlds: shape (N,) or (N, 1), all finite. Returns (N,)."""
     accel = np.asarray(value, dtype=np.float64)
-    if accel.shape not in ((num_worlds,), (num_worlds, 1)) and not (num_worlds == 1 and accel.size == 1):
-        raise ActionError(f"{name} must have shape ({num_worlds},) or ({num_worlds}, 1), got {accel.shape}")
-    accel = accel.reshape(num_worlds)
-    if not np.all(np.isfinite(accel)):
+    if accel.shape != (num_worlds,):
+        if accel.shape != (num_worlds, 1) and not (num_worlds == 1 and accel.size == 1):
+            raise ActionError(f"{name} must have shape ({num_worlds},) or ({num_worlds}, 1), got {accel.shape}")
+        accel = accel.reshape(num_worlds)
+    if not np.isfinite(accel).all():
         bad = np.flatnonzero(~np.isfinite(accel))
         raise ActionError(
             f"{name} must be finite, got {accel[bad].tolist()} in worlds {bad.tolist()}; "
@@ -212,9 +216,8 @@ def reward(spec: TaskSpec, obs: Observation) -> np.ndarray:
     headway_tracking (a follower): exp(-((t_h - target) / 0.5)^2) - 0.01 a_f^2, and -10 on collision:
     favours the target headway, penalises harsh control and collisions.
     """
-    if spec.reward == "inverse_headway":
-        with np.errstate(divide="ignore"):
-            return np.minimum(1.0 / obs.headway_s, INVERSE_HEADWAY_CAP)
+    if spec.reward == "inverse_headway":  # t_h < 1 / cap gives the cap either way (1 / 0.01 rounds to 100)
+        return np.minimum(1.0 / np.maximum(obs.headway_s, 1.0 / INVERSE_HEADWAY_CAP), INVERSE_HEADWAY_CAP)
     tracking = np.exp(-(((obs.headway_s - spec.target_headway_s) / 0.5) ** 2))
     return tracking - 0.01 * obs.follower_accel_mps2**2 - 10.0 * obs.collision
 

@@ -11,7 +11,7 @@ Same bytes as the numpy code they replace (tests/test_gym_episodes.py and the go
 - every value is a chain of IEEE-754 basic operations (+, -, *, /, comparisons) in the order the numpy code
   wrote them, compiled without `fastmath` (no reassociation, no fused multiply-add); there is no sum,
   so no summation order to keep;
-- numpy's `maximum`, `minimum` and `clip` on x86-64 resolve ties between +0 and -0 as `_max`, `_min` and
+- numpy's `maximum`, `minimum` and `clip` on x86-64 resolve ties between +0 and -0 as `maximum`, `minimum` and
   `_clip` do here (the second operand of a tie; `clip` keeps x when it equals a bound), which keeps the
   sign of a zero command, and with it the bytes of `ctrl` and `dof_frictionloss` in a saved state.
 
@@ -45,8 +45,8 @@ HEADWAY_MAX_S = 100.0
 (Both are `mjarl.sim.core`'s, defined here so that the kernels that compile them in import nothing of mjarl.)"""
 
 
-def _jit(fn: Callable[..., Any]) -> Any:
-    """`numba.njit` with IEEE semantics (no fastmath; numpy's error model), cached on disk where it can be."""
+def jit(fn: Callable[..., Any]) -> Any:
+    """A kernel: `numba.njit` with IEEE semantics (no fastmath; numpy's error model), cached on disk where it can be."""
     try:
         return numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True)(fn)
     except RuntimeError:  # no writable cache location: compile in memory each run
@@ -54,17 +54,18 @@ def _jit(fn: Callable[..., Any]) -> Any:
 
 
 def _inline(fn: Callable[..., Any]) -> Any:
+    """A helper compiled into the kernels that call it."""
     return numba.njit(inline="always", fastmath=False, error_model="numpy")(fn)
 
 
 @_inline
-def _max(a: float, b: float) -> float:
+def maximum(a: float, b: float) -> float:
     """np.maximum(a, b) for non-NaN floats: a tie gives b."""
     return a if a > b else b
 
 
 @_inline
-def _min(a: float, b: float) -> float:
+def minimum(a: float, b: float) -> float:
     """np.minimum(a, b) for non-NaN floats: a tie gives b."""
     return a if a < b else b
 
@@ -92,14 +93,14 @@ def _controller(i: int, car_i: np.ndarray, car_f: np.ndarray, cfg: np.ndarray, c
     accel = _clip(cmd, -cfg[1], cfg[0])
     radius = car_f[RADIUS]
     force = car_f[M_EFF] * accel
-    drive = _max(force, 0.0) * (radius / 4.0)
+    drive = maximum(force, 0.0) * (radius / 4.0)
     for j in range(4):
         ctrl[i, car_i[ACTUATORS + j]] = drive
-    brake = _max(-force, 0.0) * radius
+    brake = maximum(-force, 0.0) * radius
     grip = decel = inertia_term = 0.0
     if anti_lock:
         grip = cfg[2]
-        decel = _min(_max(-accel, 0.0), grip * _min(_min(_min(mu0, mu1), mu2), mu3) * GRAVITY_MPS2)
+        decel = minimum(maximum(-accel, 0.0), grip * minimum(minimum(minimum(mu0, mu1), mu2), mu3) * GRAVITY_MPS2)
         inertia_term = (car_f[INERTIA] / radius) * decel
     for j in range(4):
         torque = brake * cfg[3 + j]
@@ -107,14 +108,14 @@ def _controller(i: int, car_i: np.ndarray, car_f: np.ndarray, cfg: np.ndarray, c
             mu = mu0 if j == 0 else (mu1 if j == 1 else (mu2 if j == 2 else mu3))
             sign = 1.0 if j < 2 else -1.0
             load = car_f[LOADS + j] + (decel * sign) * car_f[TRANSFER]
-            limit = grip * mu * _max(load, 0.0) * radius
+            limit = grip * mu * maximum(load, 0.0) * radius
             limit = limit + inertia_term
-            torque = _min(torque, limit)
+            torque = minimum(torque, limit)
         dof_frictionloss[i, car_i[WHEEL_DOFS + j]] = torque
     return accel
 
 
-@_jit
+@jit
 def controller(car_i: np.ndarray, car_f: np.ndarray, cfg: np.ndarray, cmd: np.ndarray, ctrl: np.ndarray,
                dof_frictionloss: np.ndarray, tyre_mu: np.ndarray, anti_lock: bool, out: np.ndarray) -> None:
     """`mjarl.sim.vehicle.apply_controller` for one car in every world: out[i] the clipped command;
@@ -127,7 +128,7 @@ def controller(car_i: np.ndarray, car_f: np.ndarray, cfg: np.ndarray, cmd: np.nd
         out[i] = _controller(i, car_i, car_f, cfg, cmd[i], ctrl, dof_frictionloss, mu0, mu1, mu2, mu3, anti_lock)
 
 
-@_jit
+@jit
 def lead_limits(accel: np.ndarray, speed: np.ndarray, limits: np.ndarray, dt: float, out: np.ndarray) -> None:
     """`mjarl.sim.core.limit_lead_accel` in every world (`limits`: one row, or one per world)."""
     per_world = limits.shape[0] > 1
@@ -136,7 +137,7 @@ def lead_limits(accel: np.ndarray, speed: np.ndarray, limits: np.ndarray, dt: fl
         out[i] = _lead_limit(accel[i], speed[i], limits[r, 0], limits[r, 1], limits[r, 2], limits[r, 3], dt)
 
 
-@_jit
+@jit
 def apply_commands(qvel: np.ndarray, ctrl: np.ndarray, userdata: np.ndarray, dof_frictionloss: np.ndarray,
                    pair_friction: np.ndarray, lead_cmd: np.ndarray, follower_cmd: np.ndarray, limits: np.ndarray,
                    dt: float, cars_i: np.ndarray, cars_f: np.ndarray, cfg: np.ndarray, anti_lock: bool) -> None:
@@ -158,7 +159,7 @@ def apply_commands(qvel: np.ndarray, ctrl: np.ndarray, userdata: np.ndarray, dof
                 pair_friction[i, car_i[p + 2], 0], pair_friction[i, car_i[p + 3], 0], anti_lock)
 
 
-@_jit
+@jit
 def observe(qpos: np.ndarray, qvel: np.ndarray, userdata: np.ndarray, sensordata: np.ndarray,
             pair_friction: np.ndarray, cars_i: np.ndarray, cars_f: np.ndarray, sensor: int, dt: float,
             out: np.ndarray, collision: np.ndarray) -> None:
@@ -173,12 +174,27 @@ def observe(qpos: np.ndarray, qvel: np.ndarray, userdata: np.ndarray, sensordata
         out[0, i] = v_f
         out[1, i] = (v_f - userdata[i, fol_i[UD_SPEED]]) / dt
         out[2, i] = v_l - v_f
-        out[3, i] = _min(_max(gap, 0.0) / _max(v_f, HEADWAY_SPEED_FLOOR_MPS), HEADWAY_MAX_S)
+        out[3, i] = minimum(maximum(gap, 0.0) / maximum(v_f, HEADWAY_SPEED_FLOOR_MPS), HEADWAY_MAX_S)
         out[4, i] = gap
         out[5, i] = v_l
         out[6, i] = (v_l - userdata[i, lead_i[UD_SPEED]]) / dt
         out[7, i] = pair_friction[i, lead_i[TYRE_PAIRS], 0]
         collision[i] = sensordata[i, sensor] > 0
+
+
+@jit
+def guard(accel: np.ndarray, failed: np.ndarray, clipped: np.ndarray, low: float, high: float, fallback: float,
+          count_clips: bool) -> None:
+    """`mjarl.agents.followers.GuardedFollower.check` in every world: a non-finite command is the world's
+    failure (`failed`) and becomes `fallback`; with `count_clips`, a command outside [low, high] counts."""
+    for i in range(accel.shape[0]):
+        a = accel[i]
+        if not np.isfinite(a):
+            failed[i] = True
+            a = fallback
+            accel[i] = a
+        if count_clips and (a < low or a > high):
+            clipped[i] += 1
 
 
 def tables(cars: list) -> tuple[np.ndarray, np.ndarray]:

@@ -3,13 +3,38 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
 from mjarl.agents.zoo.common import positive
 from mjarl.agents.zoo.registry import register
 from mjarl.nn import exact
+from mjarl.sim import kernels
 from mjarl.sim.core import Observation
+
+
+@kernels.jit
+def _idm(v_f: np.ndarray, v_rel: np.ndarray, gap_m: np.ndarray, v0: float, headway: float, a_max: float,
+         denominator: float, s0: float, min_gap: float, exponent: int, powered: np.ndarray, out: np.ndarray) -> None:
+    """`IDMFollower.act` in every world, in numpy's operation order (`exact.powi` for an integral exponent,
+    else `powered` holds (v / v0)^delta)."""
+    for i in range(v_f.shape[0]):
+        v = kernels.maximum(v_f[i], 0.0)
+        dynamic = v * headway + v * -v_rel[i] / denominator
+        desired = s0 + kernels.maximum(dynamic, 0.0)
+        gap = kernels.maximum(gap_m[i], min_gap)
+        if exponent >= 0:
+            x, p, n = v / v0, 1.0, exponent
+            while n:
+                if n & 1:
+                    p = p * x
+                x = x * x
+                n >>= 1
+        else:
+            p = powered[i]
+        ratio = desired / gap
+        out[i] = a_max * ((1.0 - p) - ratio * ratio)
 
 
 @register("idm", "Treiber's Intelligent Driver Model, published highway parameters: a strong control")
@@ -61,13 +86,13 @@ class IDMFollower:
         """Stateless: nothing to reset."""
 
     def act(self, obs: Observation) -> np.ndarray:
-        """Desired accelerations, m/s^2."""
-        v = np.maximum(obs.follower_speed_mps, 0.0)
-        approach = -obs.relative_speed_mps
-        dynamic = v * self.time_headway_s + v * approach / (
-            2.0 * np.sqrt(self.max_accel_mps2 * self.comfortable_decel_mps2)
-        )
-        desired_gap = self.standstill_gap_m + np.maximum(dynamic, 0.0)
-        gap = np.maximum(obs.gap_m, self.min_gap_m)
-        free = 1.0 - exact.power(v / self.desired_speed_mps, self.exponent)
-        return self.max_accel_mps2 * (free - (desired_gap / gap) ** 2)
+        """Desired accelerations, m/s^2 (one kernel call, `_idm`)."""
+        v_f = np.asarray(obs.follower_speed_mps, dtype=np.float64)
+        out = np.empty(len(v_f))
+        integral = float(self.exponent).is_integer() and self.exponent >= 0  # as exact.power decides
+        powered = out if integral else exact.power(np.maximum(v_f, 0.0) / self.desired_speed_mps, self.exponent)
+        _idm(v_f, np.asarray(obs.relative_speed_mps, dtype=np.float64), np.asarray(obs.gap_m, dtype=np.float64),
+             float(self.desired_speed_mps), float(self.time_headway_s), float(self.max_accel_mps2),
+             2.0 * math.sqrt(self.max_accel_mps2 * self.comfortable_decel_mps2), float(self.standstill_gap_m),
+             float(self.min_gap_m), int(self.exponent) if integral else -1, powered, out)
+        return out
