@@ -13,6 +13,7 @@ import numpy as np
 
 from mjarl.agents import batched, controllers, followers, leads
 from mjarl.errors import ConfigError
+from mjarl.sim import kernels
 from mjarl.sim.core import EpisodeStart, Observation, WorldBatch, check_accel, reward
 from mjarl.sim.pack import PhysicsPack
 from mjarl.sim.spec import TaskSpec
@@ -220,15 +221,18 @@ class Arena:
         """The outcome half of `step`, from the observation after the physics."""
         self.obs = obs
         self.episode_step += 1
-        if isinstance(self.driver, followers.GuardedFollower):
-            terminated = self.obs.collision | self.driver.failed
-        else:
-            terminated = self.obs.collision.copy()
-        truncated = (self.episode_step >= self.spec.episode_steps) & ~terminated
-        ud = self.worlds.sim.userdata
-        return Step(obs=self.obs, reward=reward(self.spec, self.obs), terminated=terminated,
-                    truncated=truncated, lead_cmd_mps2=ud[:, UD_ACCEL_CMD["lead"]].copy(),
-                    follower_cmd_mps2=ud[:, UD_ACCEL_CMD["follower"]].copy())
+        n = self.num_worlds
+        terminated, truncated = np.empty(n, dtype=bool), np.empty(n, dtype=bool)
+        lead_cmd, follower_cmd = np.empty(n), np.empty(n)
+        failed = self.driver.failed if isinstance(self.driver, followers.GuardedFollower) else _NONE_FAILED
+        kernels.outcome(self.episode_step, self.spec.episode_steps, obs.collision, failed, self.worlds.sim.userdata,
+                        UD_ACCEL_CMD["lead"], UD_ACCEL_CMD["follower"], terminated, truncated, lead_cmd, follower_cmd)
+        return Step(obs=obs, reward=reward(self.spec, obs), terminated=terminated, truncated=truncated,
+                    lead_cmd_mps2=lead_cmd, follower_cmd_mps2=follower_cmd)
+
+
+_NONE_FAILED = np.zeros(0, dtype=bool)
+"""The failures of a driver that records none (a scripted lead)."""
 
 
 def checked_action(arena: Arena, agent_accel_mps2) -> np.ndarray:

@@ -368,6 +368,7 @@ class WorldBatch:
         `num_worlds` must match and physics steps with the pack)."""
         check_world_count(num_worlds)
         self.spec = spec
+        self.limits = CommandLimits.of(spec)
         self.controller = controller
         self.highway = highway or load_highway()
         self.num_worlds = int(num_worlds)
@@ -413,7 +414,7 @@ class WorldBatch:
                 check_accel(follower_accel_mps2, self.num_worlds, "follower acceleration"))
 
     def apply_checked(self, lead: np.ndarray, follower: np.ndarray) -> None:
-        apply_actions(self.highway, self.spec, self.controller, self.sim, lead, follower)
+        apply_actions(self.highway, self.limits, self.controller, self.sim, lead, follower)
         if self.before_physics is not None:
             self.before_physics(self)
 

@@ -197,6 +197,21 @@ def guard(accel: np.ndarray, failed: np.ndarray, clipped: np.ndarray, low: float
             clipped[i] += 1
 
 
+@jit
+def outcome(episode_step: np.ndarray, episode_steps: int, collision: np.ndarray, failed: np.ndarray,
+            userdata: np.ndarray, ud_lead_cmd: int, ud_follower_cmd: int, terminated: np.ndarray,
+            truncated: np.ndarray, lead_cmd: np.ndarray, follower_cmd: np.ndarray) -> None:
+    """The flags and commands of `mjarl.episodes.arena.Arena.end_step` in every world: terminated on a
+    collision or a failure of the follower under test (`failed`: one per world, or none), truncated at
+    the time limit otherwise, and both commands as the controller applied them."""
+    for i in range(collision.shape[0]):
+        ended = collision[i] or (i < failed.shape[0] and failed[i])
+        terminated[i] = ended
+        truncated[i] = episode_step[i] >= episode_steps and not ended
+        lead_cmd[i] = userdata[i, ud_lead_cmd]
+        follower_cmd[i] = userdata[i, ud_follower_cmd]
+
+
 def tables(cars: list) -> tuple[np.ndarray, np.ndarray]:
     """(ints (2, 16), floats (2, 10)) of `mjarl.sim.vehicle.CarAddress`es [follower, lead] (module docstring)."""
     from mjarl.sim.vehicle import UD_ACCEL_CMD, UD_SPEED_START
