@@ -150,6 +150,12 @@ class CommandLimits:
         """The limits of one task (made once per task: `_limits_of`)."""
         return _limits_of(spec)
 
+    @property
+    def per_world(self) -> bool:
+        """Whether the limits are arrays of one per row (a pack's), not numbers (numpy's `clip` resolved a
+        tie of signed zeros by that, and the kernels keep its bytes)."""
+        return isinstance(self.lead_accel_mps2[0], np.ndarray)
+
     @functools.cached_property
     def table(self) -> np.ndarray:
         """(1 or N, 6) rows [lead a_min, a_max, v_min, v_max, follower a_min, a_max], as the kernels read them."""
@@ -185,7 +191,7 @@ def limit_lead_accel(spec: TaskSpec | CommandLimits, accel_mps2: np.ndarray, lea
     limits = spec if isinstance(spec, CommandLimits) else CommandLimits.of(spec)
     accel = np.asarray(accel_mps2, dtype=np.float64)
     out = np.empty(len(accel))
-    kernels.lead_limits(accel, np.asarray(lead_speed_mps, dtype=np.float64), limits.table,
+    kernels.lead_limits(accel, np.asarray(lead_speed_mps, dtype=np.float64), limits.table, limits.per_world,
                         limits.control_timestep_s, out)
     return out
 
@@ -205,7 +211,8 @@ def apply_actions(
     cars_i, cars_f = hm.kernel_tables
     kernels.apply_commands(sim.qvel, sim.ctrl, sim.userdata, sim.dof_frictionloss, sim.pair_friction,
                            np.asarray(lead_accel_mps2, dtype=np.float64),
-                           np.asarray(follower_accel_mps2, dtype=np.float64), limits.table, limits.control_timestep_s,
+                           np.asarray(follower_accel_mps2, dtype=np.float64), limits.table, limits.per_world,
+                           limits.control_timestep_s,
                            cars_i, cars_f, controller.kernel_params, limits.abs_brakes)
 
 

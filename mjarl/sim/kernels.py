@@ -11,9 +11,10 @@ Same bytes as the numpy code they replace (tests/test_gym_episodes.py and the go
 - every value is a chain of IEEE-754 basic operations (+, -, *, /, comparisons) in the order the numpy code
   wrote them, compiled without `fastmath` (no reassociation, no fused multiply-add); there is no sum,
   so no summation order to keep;
-- numpy's `maximum`, `minimum` and `clip` on x86-64 resolve ties between +0 and -0 as `maximum`, `minimum` and
-  `_clip` do here (the second operand of a tie; `clip` keeps x when it equals a bound), which keeps the
-  sign of a zero command, and with it the bytes of `ctrl` and `dof_frictionloss` in a saved state.
+- numpy's `maximum`, `minimum` and `clip` on x86-64 resolve ties between +0 and -0 as `maximum`, `minimum`,
+  `_clip` and `_clip_rows` do here (the second operand of a tie; `clip` keeps x when it equals a scalar
+  bound but gives the bound when the bounds are arrays), which keeps the sign of a zero command, and with
+  it the bytes of the commands in userdata, which a saved state holds (tests/test_sim_kernels.py).
 
 Layouts (`tables`): per car, ints [qvel_x, qpos_x, wheel dofs x4, actuators x4, tyre pairs x4, userdata of
 its speed at the step start, userdata of its command] and floats [effective mass, wheel radius, wheel
@@ -72,17 +73,30 @@ def minimum(a: float, b: float) -> float:
 
 @_inline
 def _clip(x: float, low: float, high: float) -> float:
-    """np.clip(x, low, high) for non-NaN floats."""
+    """np.clip(x, low, high) for non-NaN floats and scalar bounds: a tie keeps x."""
     v = low if low > x else x
     return high if high < v else v
 
 
 @_inline
-def _lead_limit(accel: float, speed: float, a_min: float, a_max: float, v_min: float, v_max: float,
-                dt: float) -> float:
-    low = _clip((v_min - speed) / dt, a_min, a_max)
-    high = _clip((v_max - speed) / dt, a_min, a_max)
-    return _clip(accel, low, high)
+def _clip_rows(x: float, low: float, high: float) -> float:
+    """np.clip(x, low, high) for non-NaN floats and bounds given as arrays: a tie gives the bound."""
+    v = x if x > low else low
+    return v if v < high else high
+
+
+@_inline
+def _clip_by(per_world: bool, x: float, low: float, high: float) -> float:
+    """np.clip with the bounds as the numpy code had them: arrays of one per world, or scalars."""
+    return _clip_rows(x, low, high) if per_world else _clip(x, low, high)
+
+
+@_inline
+def _lead_limit(per_world: bool, accel: float, speed: float, a_min: float, a_max: float, v_min: float,
+                v_max: float, dt: float) -> float:
+    low = _clip_by(per_world, (v_min - speed) / dt, a_min, a_max)
+    high = _clip_by(per_world, (v_max - speed) / dt, a_min, a_max)
+    return _clip_rows(accel, low, high)  # low and high were arrays
 
 
 @_inline
@@ -129,26 +143,29 @@ def controller(car_i: np.ndarray, car_f: np.ndarray, cfg: np.ndarray, cmd: np.nd
 
 
 @jit
-def lead_limits(accel: np.ndarray, speed: np.ndarray, limits: np.ndarray, dt: float, out: np.ndarray) -> None:
-    """`mjarl.sim.core.limit_lead_accel` in every world (`limits`: one row, or one per world)."""
-    per_world = limits.shape[0] > 1
+def lead_limits(accel: np.ndarray, speed: np.ndarray, limits: np.ndarray, per_world: bool, dt: float,
+                out: np.ndarray) -> None:
+    """`mjarl.sim.core.limit_lead_accel` in every world (`limits`: one row, or with `per_world` one per world)."""
     for i in range(accel.shape[0]):
         r = i if per_world else 0
-        out[i] = _lead_limit(accel[i], speed[i], limits[r, 0], limits[r, 1], limits[r, 2], limits[r, 3], dt)
+        out[i] = _lead_limit(per_world, accel[i], speed[i], limits[r, 0], limits[r, 1], limits[r, 2], limits[r, 3],
+                             dt)
 
 
 @jit
 def apply_commands(qvel: np.ndarray, ctrl: np.ndarray, userdata: np.ndarray, dof_frictionloss: np.ndarray,
                    pair_friction: np.ndarray, lead_cmd: np.ndarray, follower_cmd: np.ndarray, limits: np.ndarray,
-                   dt: float, cars_i: np.ndarray, cars_f: np.ndarray, cfg: np.ndarray, anti_lock: bool) -> None:
+                   per_world: bool, dt: float, cars_i: np.ndarray, cars_f: np.ndarray, cfg: np.ndarray,
+                   anti_lock: bool) -> None:
     """`mjarl.sim.core.apply_actions` in every world: limit both commands, keep them and both speeds at
-    the step start in userdata, and write both cars' wheel actions."""
-    per_world = limits.shape[0] > 1
+    the step start in userdata, and write both cars' wheel actions (`limits`: one row, or with
+    `per_world` one per world)."""
     for i in range(lead_cmd.shape[0]):
         r = i if per_world else 0
         lead_speed = qvel[i, cars_i[LEAD, QVEL_X]]
-        cmds = (_lead_limit(lead_cmd[i], lead_speed, limits[r, 0], limits[r, 1], limits[r, 2], limits[r, 3], dt),
-                _clip(follower_cmd[i], limits[r, 4], limits[r, 5]))
+        cmds = (_lead_limit(per_world, lead_cmd[i], lead_speed, limits[r, 0], limits[r, 1], limits[r, 2],
+                            limits[r, 3], dt),
+                _clip_by(per_world, follower_cmd[i], limits[r, 4], limits[r, 5]))
         for car in (LEAD, FOLLOWER):
             car_i, car_f = cars_i[car], cars_f[car]
             userdata[i, car_i[UD_SPEED]] = qvel[i, car_i[QVEL_X]]
