@@ -112,7 +112,7 @@ def test_followers_of_one_network_act_in_one_call_with_the_bytes_of_each_alone(n
 # --- attack runs in a pack -------------------------------------------------------------------------------
 from mjarl.testing import methods  # noqa: E402
 from mjarl.testing.attack import AttackConfig, AttackRun  # noqa: E402
-from mjarl.testing.packing import AttackPack, plan, plan_cores  # noqa: E402
+from mjarl.testing.packing import AttackPack, plan  # noqa: E402
 
 RUNS = [("il", (17.0, 30.0), 0), ("rl", (12.0, 35.0), 1), ("il", (12.0, 30.0), 2), ("rl", (17.0, 30.0), 3)]
 """Two runs of each shipped follower: packed, each pair acts in one network call (`mjarl.agents.batched`)."""
@@ -270,27 +270,10 @@ def test_plan_groups_by_kind_and_fills_the_workers():
         plan(paper, jobs=1, max_pack=0)
 
 
-def test_plan_by_cores_packs_the_grid_full_where_cores_outnumber_its_runs():
-    """Issue 32, item 5: on 64 Ray cores the paper grid's 40 runs are not 40 packs of one (the alone rate) but
-    packs as full as allowed, the spare cores the packs' MuJoCo threads; where runs outnumber the cores,
-    the plan is `plan`'s, one thread a pack."""
-    grid = [AttackConfig(adversary="paper", seed=s, worlds=16) for s in range(40)]
-    packs = plan_cores(grid, cores=64)
-    assert [len(m) for m, _ in packs] == [14, 14, 12] and [t for _, t in packs] == [21, 21, 21]
-    assert sorted(i for m, _ in packs for i in m) == list(range(40))
-    assert [(len(m), t) for m, t in plan_cores(grid, cores=2)] == [(10, 1)] * 4  # as plan: whole rounds
-    assert [m for m, _ in plan_cores(grid, cores=2)] == plan(grid, jobs=2)
-    assert plan_cores(grid, cores=64, max_pack=1) == [([i], 1) for i in range(40)]  # no packing asked
-    few = [AttackConfig(adversary="strong", seed=s, worlds=2) for s in range(3)]
-    assert plan_cores(few, cores=64) == [([0, 1, 2], 6)]  # no more threads than the pack has worlds
-    mixed = plan_cores(grid[:4] + few, cores=16)
-    assert [(m, t) for m, t in mixed] == [([0, 1, 2, 3], 8), ([4, 5, 6], 6)]  # kinds never share a pack
-
-
 @pytest.mark.parametrize("adversary", ["paper", "strong"])
 def test_a_pack_on_several_threads_writes_what_its_runs_write_alone(tmp_path, adversary):
-    """`plan_cores` gives a pack MuJoCo threads; each world of a Batch steps from its own state, so the
-    runs' bytes are those alone."""
+    """A pack's Batch on several MuJoCo threads: each world steps from its own state, so the runs' bytes are
+    those alone (what a plan that gives packs cores as threads would rest on; docs/performance.md, issue 32)."""
     configs = _configs(adversary, episodes=4)
     AttackPack([(c, tmp_path / f"packed_{i}") for i, c in enumerate(configs)], nthread=2).run(progress=False)
     for i, c in enumerate(configs):

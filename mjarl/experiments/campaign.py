@@ -204,17 +204,15 @@ def run_cell(cell_fields: dict, folder: str) -> dict:
     return _summary(run, folder)
 
 
-def run_pack(cells: list[tuple[dict, str]], nthread: int = 1) -> list[dict]:
-    """Run (or resume) cells together in one pack (`mjarl.testing.packing.AttackPack`), its Batch stepped
-    by `nthread` MuJoCo threads (the same bytes with any count); one cell on one thread runs alone, exactly
-    as `run_cell`. Returns each cell's summary. A top-level function, for workers."""
-    if len(cells) == 1 and nthread == 1:
+def run_pack(cells: list[tuple[dict, str]]) -> list[dict]:
+    """Run (or resume) cells together in one pack (`mjarl.testing.packing.AttackPack`); one cell runs
+    alone, exactly as `run_cell`. Returns each cell's summary. A top-level function, for workers."""
+    if len(cells) == 1:
         return [run_cell(*cells[0])]
     from mjarl.testing.packing import AttackPack  # threads as in `run_cell`
 
     configs = [attack_config(fields) for fields, _ in cells]
-    pack = AttackPack([(config, folder) for config, (_, folder) in zip(configs, cells, strict=True)],
-                      nthread=nthread)
+    pack = AttackPack([(config, folder) for config, (_, folder) in zip(configs, cells, strict=True)])
     stop = _WORKER_STOP[0] if _WORKER_STOP else None
     try:
         pack.run(progress=False, should_stop=stop)
@@ -352,7 +350,7 @@ def run_campaign(config: CampaignConfig, out: Path, jobs: int | None = None, ray
     `RunInterrupted` is raised; rerunning the campaign resumes it. On local processes the signal is passed
     on to the workers as SIGTERM and the running runs checkpoint first; on Ray they are cancelled and
     resume from their last periodic checkpoint, as after a kill."""
-    from mjarl.testing.packing import MAX_PACK, plan, plan_cores
+    from mjarl.testing.packing import MAX_PACK, plan
 
     check_inputs(config, jobs, pack, ray=ray_address is not None)
     configs = config.cells()
@@ -385,13 +383,11 @@ def run_campaign(config: CampaignConfig, out: Path, jobs: int | None = None, ray
                      num_cpus=bound_jobs(jobs, len(cells)) if local and jobs is not None else None,
                      include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
         try:
+            remote = ray.remote(num_cpus=1)(run_pack)
             cluster = max(1, int(ray.cluster_resources().get("CPU", 1)))
-            # packs by cores, not by runs (`plan_cores`): the cores, not the cells, bound the plan, and a
-            # pack asks for as many CPUs as its Batch has threads
-            cores = bound_jobs(jobs, cluster, unit="cores", cpus=cluster, local=False,
-                               note=not (started_here and ray_address == "local"))  # noted once, above
-            pending = [ray.remote(num_cpus=threads)(run_pack).remote([cells[i] for i in members], threads)
-                       for members, threads in plan_cores(configs, cores, MAX_PACK if pack is None else pack)]
+            workers = bound_jobs(jobs, len(cells), cpus=cluster, local=False,
+                                 note=not (started_here and ray_address == "local"))  # noted once, above
+            pending = [remote.remote(members) for members in packs_for(workers)]
             while pending:
                 done, pending = ray.wait(pending, num_returns=1, timeout=0.5 if stop is not None else POLL_S)
                 finished = ray.get(done)

@@ -79,30 +79,6 @@ def plan(configs: list[AttackConfig], jobs: int, max_pack: int = MAX_PACK) -> li
     return packs
 
 
-def plan_cores(configs: list[AttackConfig], cores: int, max_pack: int = MAX_PACK) -> list[tuple[list[int], int]]:
-    """Packs by cores, not by runs, for a cluster of `cores` (Ray): [(indices of `configs`, threads), ...].
-
-    Where there are runs enough for every core (`plan` makes at least one pack per core), each pack runs on
-    one core, as `plan` has it. Where cores outnumber the runs, `plan` would give every run a pack of its
-    own, and the grid would run at the rate of runs alone. Here the runs are packed as full as
-    `max_pack` allows instead, and the cores left over become MuJoCo threads of the packs' Batches (at most
-    one per world): each pack's physics steps on its share of the cores. Threads change no run's bytes:
-    every world of a Batch steps from its own state alone (tests/test_packing.py)."""
-    packs = plan(configs, cores, max_pack)
-    if len(packs) >= cores:
-        return [(members, 1) for members in packs]
-    groups: dict[tuple, list[int]] = {}
-    for i, c in enumerate(configs):
-        groups.setdefault(_pack_key(c), []).append(i)
-    packs = []
-    for members in groups.values():
-        count = math.ceil(len(members) / max_pack)
-        size = math.ceil(len(members) / count)
-        packs += [members[k:k + size] for k in range(0, len(members), size)]
-    share = max(1, cores // len(packs))
-    return [(members, max(1, min(share, sum(configs[i].worlds for i in members)))) for members in packs]
-
-
 class AttackPack:
     """Attack runs `runs` ([(config, folder), ...]) in one pack; see the module docstring."""
 
