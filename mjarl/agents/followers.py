@@ -291,8 +291,9 @@ class GuardedFollower:
                 raise FollowerFailed(f"follower {self.name!r} returned shape {accel.shape} for {n} worlds; "
                                      f"expected ({n},) or ({n}, 1)")
             accel = accel.reshape(n)
-        count = self.accel_range_mps2 is not None and len(self.clipped) >= n
-        lo, hi = self.accel_range_mps2 if count else (0.0, 0.0)
+        limits = self.accel_range_mps2
+        count = limits is not None and len(self.clipped) >= n
+        lo, hi = limits if limits is not None and count else (0.0, 0.0)
         if len(self.failed) < n:  # asked before it was reset for these worlds: no row to record a failure in
             bad = ~np.isfinite(accel)
             accel[bad] = self.fallback_accel_mps2
