@@ -270,6 +270,17 @@ def test_plan_groups_by_kind_and_fills_the_workers():
         plan(paper, jobs=1, max_pack=0)
 
 
+@pytest.mark.parametrize("adversary", ["paper", "strong"])
+def test_a_pack_on_several_threads_writes_what_its_runs_write_alone(tmp_path, adversary):
+    """A pack's Batch on several MuJoCo threads: each world steps from its own state, so the runs' bytes are
+    those alone (what a plan that gives packs cores as threads would rest on; docs/performance.md, issue 32)."""
+    configs = _configs(adversary, episodes=4)
+    AttackPack([(c, tmp_path / f"packed_{i}") for i, c in enumerate(configs)], nthread=2).run(progress=False)
+    for i, c in enumerate(configs):
+        AttackRun(c, tmp_path / f"alone_{i}").run(progress=False)
+        assert _rows(tmp_path / f"packed_{i}") == _rows(tmp_path / f"alone_{i}")
+
+
 def test_cases_of_packed_runs_replay_bit_for_bit(tmp_path):
     """Two crashable zoo followers (docs/zoo.md) attacked by `strong` in one pack: each run finds its
     collision, and each case replays alone, bit for bit (the packed physics is the physics alone)."""
