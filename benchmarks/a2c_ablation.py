@@ -21,16 +21,22 @@ import multiprocessing
 import os
 from pathlib import Path
 
-V1 = {"self_imitation": False}
-"""a2c v1's formulation: the defaults before self-imitation."""
+V2 = {"noise_hold_s": 10.0, "actor_lr": 1e-3, "critic_lr": 1e-3}
+"""a2c v2's formulation: v3's defaults with v2's exploration hold and learning rates."""
+V1 = {**V2, "self_imitation": False}
+"""a2c v1's formulation: v2's without self-imitation."""
 VARIANTS: dict[str, dict] = {
-    # a2c v2 (self-imitation on by default) and what each of its choices adds
+    # a2c v3 (the defaults) and what its two changes over v2 add
     "a2c (defaults)": {},
+    "a2c v2 (exploration kept 10 s, lr 1e-3)": V2,
+    "v3 with exploration kept 10 s": {"noise_hold_s": 10.0},
+    "v3 with lr 1e-3": {"actor_lr": 1e-3, "critic_lr": 1e-3},
+    # a2c v2 (self-imitation on by default) and what each of its choices adds
     "no self-imitation (a2c v1)": V1,
-    "no learning, v2 (actor lr 1e-8)": {"actor_lr": 1e-8},
-    "paper's reward, v2": {"reward": "inverse_headway"},
-    "noise redrawn every decision, v2": {"noise_hold_s": 1.0},
-    "critic sees the observation only, v2": {"critic_context": False},
+    "no learning, v2 (actor lr 1e-8)": {**V2, "actor_lr": 1e-8},
+    "paper's reward, v2": {**V2, "reward": "inverse_headway"},
+    "noise redrawn every decision, v2": {**V2, "noise_hold_s": 1.0},
+    "critic sees the observation only, v2": {**V2, "critic_context": False},
     # a2c v1's ablation and tuning rounds (docs/a2c.md), kept as they ran: without self-imitation
     "a2c v1 (defaults before self-imitation)": V1,
     "no learning (actor lr 1e-8: the initial policy)": {**V1, "actor_lr": 1e-8},
@@ -63,22 +69,25 @@ VARIANTS: dict[str, dict] = {
         **V1, "n_decisions": 20, "gamma": 0.99, "gae_lambda": 1.0, "centred_observations": True, "mean_head_gain": 0.01,
         "actor_lr": 3e-3, "critic_lr": 3e-3,
     },
-    "self-imitation": {"self_imitation": True, "imitation_steps": 1},
-    "self-imitation, 2 steps per update": {"imitation_steps": 2},
-    "self-imitation, 4 steps per update": {"imitation_steps": 4},
-    "self-imitation, 8 steps per update": {"imitation_steps": 8},
-    "self-imitation, centred, head 0.01": {"self_imitation": True, "centred_observations": True,
+    "self-imitation": {**V2, "self_imitation": True, "imitation_steps": 1},
+    "self-imitation, 2 steps per update": {**V2, "imitation_steps": 2},
+    "self-imitation, 4 steps per update": {**V2, "imitation_steps": 4},
+    "self-imitation, 8 steps per update": {**V2, "imitation_steps": 8},
+    "self-imitation, centred, head 0.01": {**V2, "self_imitation": True, "centred_observations": True,
                                            "mean_head_gain": 0.01},
     # v2 variants tried against acc_iso15622 in [17, 35], the cell v2 missed (docs/a2c.md)
-    "v2, an update every 4 decisions": {"n_decisions": 4},
-    "v2, lr 3e-3": {"actor_lr": 3e-3, "critic_lr": 3e-3},
-    "v2, exploration kept 20 s": {"noise_hold_s": 20.0},
-    "v2, gamma 0.99 per decision": {"gamma": 0.99},
-    "v2, decisions of 2 s": {"decision_s": 2.0, "n_decisions": 4},
-    "v2, exploration kept 5 s": {"noise_hold_s": 5.0},
-    "v2, exploration kept 5 s, lr 3e-3": {"noise_hold_s": 5.0, "actor_lr": 3e-3, "critic_lr": 3e-3},
-    "v2, exploration kept 3 s": {"noise_hold_s": 3.0},
-    "v2, exploration kept 3 s, lr 3e-3": {"noise_hold_s": 3.0, "actor_lr": 3e-3, "critic_lr": 3e-3},
+    "v2, an update every 4 decisions": {**V2, "n_decisions": 4},
+    "v2, lr 3e-3": {**V2, "actor_lr": 3e-3, "critic_lr": 3e-3},
+    "v2, exploration kept 20 s": {**V2, "noise_hold_s": 20.0},
+    "v2, gamma 0.99 per decision": {**V2, "gamma": 0.99},
+    "v2, decisions of 2 s": {**V2, "decision_s": 2.0, "n_decisions": 4},
+    "v2, exploration kept 5 s": {**V2, "noise_hold_s": 5.0},
+    "v2, exploration kept 5 s, lr 3e-3": {**V2, "noise_hold_s": 5.0, "actor_lr": 3e-3, "critic_lr": 3e-3},
+    "v2, exploration kept 3 s": {**V2, "noise_hold_s": 3.0},
+    "v2, exploration kept 3 s, lr 3e-3": {**V2, "noise_hold_s": 3.0, "actor_lr": 3e-3, "critic_lr": 3e-3},
+    "v2, exploration kept 4 s, lr 3e-3": {**V2, "noise_hold_s": 4.0, "actor_lr": 3e-3, "critic_lr": 3e-3},
+    "v2, exploration kept 4 s, lr 3e-3, 8 imitation steps": {**V2, "noise_hold_s": 4.0, "actor_lr": 3e-3,
+                                                             "critic_lr": 3e-3, "imitation_steps": 8},
 }
 FOLLOWERS = ("acc_iso15622", "il_flaw", "reaction_delay")
 

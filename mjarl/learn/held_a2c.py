@@ -48,10 +48,11 @@ from mjarl.sim.core import HEADWAY_SPEED_FLOOR_MPS
 
 ACTIONS = ("target_speed", "accel")
 REWARDS = ("record", "closing_record", "inverse_headway")
-VERSION = "a2c v2"
-"""The numerics and formulation of `HeldA2C`; a change that alters results gives a new version (v2: with
-self-imitation by default; v1 folders are refused by name, and `self_imitation=false` runs v1's
-formulation in a new folder)."""
+VERSION = "a2c v3"
+"""The numerics and formulation of `HeldA2C`; a change that alters results gives a new version, and
+folders of an older one are refused by name. v2: self-imitation by default (`self_imitation=false` runs
+v1's formulation in a new folder); v3: exploration draws kept 4 s instead of 10 and learning rates 3e-3
+instead of 1e-3 (`noise_hold_s=10 actor_lr=1e-3 critic_lr=1e-3` run v2's)."""
 CENTRED_ACCEL_SCALE, CENTRED_SPEED_SCALE = 3.0, 5.0
 """`centred_observations`: a_f in units of 3 m/s^2, v_rel in units of 5 m/s."""
 CENTRED_HEADWAY_S, CENTRED_HEADWAY_SCALE, CENTRED_HEADWAY_CLIP_S = 2.0, 1.0, 6.0
@@ -70,10 +71,12 @@ class HeldA2CConfig:
     action: str = "target_speed"
     """What a decision holds: "target_speed" (a lead speed in the task's range, reached within its
     acceleration limits) or "accel" (a lead acceleration in the task's limits, as the paper's action)."""
-    noise_hold_s: float = 10.0
+    noise_hold_s: float = 4.0
     """Seconds an exploration draw is kept, decision after decision (and redrawn when an episode starts):
     the mean can change every decision while the noise keeps one direction for seconds, as SB3's gSDE
-    (`sde_sample_freq`) does; at `decision_s` the draws are independent, as the paper's are."""
+    (`sde_sample_freq`) does; at `decision_s` the draws are independent, as the paper's are. 4 s (v3; v2
+    kept 10 s): shorter than the phases of the manoeuvres it has to find, such as `acc_iso15622`'s three
+    brake-and-accelerate cycles held 3-5 s each (benchmarks/acc_resonance.py, docs/a2c.md)."""
     speed_gain_per_s: float = 1.0
     """Target speed: the lead's acceleration is this times (target - speed), within the limits."""
     reward: str = "record"
@@ -93,10 +96,10 @@ class HeldA2CConfig:
     """lambda of the generalised advantage estimate (1: n-step returns to the rollout's end)."""
     n_decisions: int = 8
     """Decisions per world per update."""
-    actor_lr: float = 1e-3
-    """RMSProp learning rate of the actor."""
-    critic_lr: float = 1e-3
-    """RMSProp learning rate of the critic."""
+    actor_lr: float = 3e-3
+    """RMSProp learning rate of the actor (v3; v2: 1e-3)."""
+    critic_lr: float = 3e-3
+    """RMSProp learning rate of the critic (v3; v2: 1e-3)."""
     mean_scale: float = 1.0
     """The Gaussian's mean is this times the actor's tanh output, in units of the action's half-range: above
     1 the mean can reach past the bounds, so a learned decision can be near-certain (the draw clipped to a
