@@ -33,14 +33,14 @@ nav:
       - Throughput: performance.md
       - Where a packed run's time goes: profile.md
   - Run reports:
-      - power, a2c and strong on the zoo in [12, 35]: power_a2c/power.md
-      - power, a2c and strong on the zoo in the other ranges: power_a2c_ranges/power.md
+      - power, a2c and strong on the zoo in all four ranges: power_a2c/power.md
+      - power, a2c and strong on followers outside the zoo: power_unseen/power.md
       - campaign a2c [12, 35]: campaign_a2c/report.md
       - campaign quick: campaign_quick/report.md
       - a2c ablation: a2c/ablation.md
       - a2c tuning round: a2c/tuning.md
+      - a2c v3's tuning round: a2c/v3_tuning.md
       - a2c vs SB3 A2C and PPO: a2c/sb3_summary.md
-      - power, a2c and strong, acc_iso15622 in [12, 30] and [17, 35]: power_acc/power.md
       - power, every method (quick): power_quick/power.md
       - power, strong on the zoo: power_zoo/power.md
       - power, strong on acc_iso15622 in [12, 30]: power_12_30/power.md
