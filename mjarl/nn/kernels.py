@@ -1,0 +1,385 @@
+"""Compiled kernels behind `mjarl.nn.exact`: the same bytes as its numpy definitions, in one call.
+
+numba compiles them (`njit`) without `fastmath`: LLVM then keeps every IEEE-754 operation as written, with
+no reassociation and no contraction of a multiply and an add into a fused multiply-add, so each result is
+fixed by the order written here, whatever instructions the CPU has (tests/test_machine_independence.py
+runs them under `NUMBA_CPU_NAME=generic` too). Loops vectorise across independent outputs only; each sum
+keeps its own fixed order.
+
+That order is numpy's, reproduced exactly, so that the compiled kernels give the bytes the numpy code gave
+before them (no method version changed; tests/test_kernels.py compares both on awkward inputs):
+
+- A product's K-term sum is `np.einsum`'s (no path optimisation) inner loop for two contiguous operands
+  and a reduced output (`sum_of_products_contig_contig_outstride0_two`, compiled for the numpy wheel's
+  x86-64 baseline: 2 float64 lanes). Lane 0 takes the even terms and lane 1 the odd ones; within each
+  block of 8 terms the products enter the lane's running sum from the block's last pair to its first,
+  the tail pairs then in order (an odd last term in lane 0), and the result is 0 + (lane 0 + lane 1).
+  `lane_order` lists that order; it depends on K alone, so a row's result does not depend on its batch.
+- A sum over rows of a single column is numpy's `sum_of_arr` (pairs of vectors added first); over rows
+  of several columns, a running sum row after row (`contig_one`), as einsum's "lrm->lm" does.
+- exp, expm1, log, log1p, tanh, sigmoid and softplus are `exact`'s formulas written per element in the
+  same operation order (Horner one multiply and one add a term).
+
+Caching: `cache=True` writes each compiled kernel beside this file (`__pycache__`) where that is writable,
+else under the user's cache directory (numba's `NUMBA_CACHE_DIR`, default ~/.cache/numba), so a read-only
+install still starts fast after its first run; where neither is writable the kernels compile each run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numba
+import numpy as np
+
+FASTMATH = False
+"""Never true in mjarl: the machine-independence test fails if any kernel reassociates or contracts."""
+
+
+def _jit(fn: Callable[..., Any]) -> Any:
+    """`numba.njit` with mjarl's settings: IEEE semantics (no fastmath; numpy's error model, so a division
+    by zero gives inf or nan, as numpy does), cached on disk where a cache directory can be written."""
+    try:
+        return numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy", nogil=True)(fn)
+    except RuntimeError:  # no writable cache location: compile in memory each run
+        return numba.njit(cache=False, fastmath=FASTMATH, error_model="numpy", nogil=True)(fn)
+
+
+def _inline(fn: Callable[..., Any]) -> Any:
+    """A helper compiled into the kernels that call it."""
+    return numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")(fn)
+
+
+# --- fixed-order sums -----------------------------------------------------------------------------------
+@_inline
+def sum_plan(count: int, chunk: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """einsum's order of a `count`-term dot product whose inner loop takes at most `chunk` terms a call:
+    `order` lists term indices chunk by chunk, in each lane 0's terms (order[starts[c]:mids[c]]) then lane
+    1's (order[mids[c]:starts[c + 1]]). Each lane's running sum starts at 0 in each chunk and adds one
+    product at a time in this order; the output, from 0, adds (lane 0 + lane 1) after each chunk."""
+    chunks = max(1, -(-count // chunk))
+    order = np.empty(count, dtype=np.int64)
+    starts = np.empty(chunks + 1, dtype=np.int64)
+    mids = np.empty(chunks, dtype=np.int64)
+    for c in range(chunks):
+        first = c * chunk
+        size = min(chunk, count - first)
+        n0 = (size // 8) * 4 + ((size % 8) + 1) // 2
+        starts[c] = first
+        mids[c] = first + n0
+        i0, i1, k = first, first + n0, 0
+        while k + 8 <= size:
+            for j in (6, 4, 2, 0):
+                order[i0] = first + k + j
+                order[i1] = first + k + j + 1
+                i0 += 1
+                i1 += 1
+            k += 8
+        while k + 2 <= size:
+            order[i0] = first + k
+            order[i1] = first + k + 1
+            i0 += 1
+            i1 += 1
+            k += 2
+        if k < size:
+            order[i0] = first + k
+    starts[chunks] = count
+    return order, starts, mids
+
+
+@_jit
+def contract(a: np.ndarray, b: np.ndarray, chunk: int) -> np.ndarray:
+    """out[l, r, j] = sum_c a[l, r, c] b[l, c, j] in einsum's order over c (`sum_plan`): a (L, R, C),
+    b (L, C, J) -> (L, R, J). Vectorised across j (independent outputs), each sum in its fixed order."""
+    count, rows, size = a.shape
+    width = b.shape[2]
+    order, starts, mids = sum_plan(size, chunk)
+    out = np.zeros((count, rows, width))
+    acc0 = np.empty(width)
+    acc1 = np.empty(width)
+    for ll in range(count):
+        for r in range(rows):
+            for ch in range(mids.shape[0]):
+                acc0[:] = 0.0
+                acc1[:] = 0.0
+                for i in range(starts[ch], mids[ch]):
+                    c = order[i]
+                    v = a[ll, r, c]
+                    for j in range(width):
+                        acc0[j] = v * b[ll, c, j] + acc0[j]
+                for i in range(mids[ch], starts[ch + 1]):
+                    c = order[i]
+                    v = a[ll, r, c]
+                    for j in range(width):
+                        acc1[j] = v * b[ll, c, j] + acc1[j]
+                for j in range(width):
+                    out[ll, r, j] = out[ll, r, j] + (acc0[j] + acc1[j])
+    return out
+
+
+@_jit
+def linear(x: np.ndarray, w: np.ndarray, chunk: int) -> np.ndarray:
+    """x (L, R, K) times w (L, M, K) transposed -> (L, R, M): `contract` with w's rows as columns (copied
+    per learner, so that the loop over outputs runs along memory)."""
+    count, width, size = w.shape
+    wt = np.empty((count, size, width))
+    for ll in range(count):
+        for m in range(width):
+            for k in range(size):
+                wt[ll, k, m] = w[ll, m, k]
+    return contract(x, wt, chunk)
+
+
+@_jit
+def contract_rows(dy: np.ndarray, x: np.ndarray, chunk: int) -> np.ndarray:
+    """out[l, m, k] = sum_r dy[l, r, m] x[l, r, k] in einsum's order over r: dy (L, R, M), x (L, R, K) ->
+    (L, M, K) (a weight gradient), vectorised across k."""
+    count, rows, width_m = dy.shape
+    width = x.shape[2]
+    order, starts, mids = sum_plan(rows, chunk)
+    out = np.zeros((count, width_m, width))
+    acc0 = np.empty(width)
+    acc1 = np.empty(width)
+    for ll in range(count):
+        for m in range(width_m):
+            for ch in range(mids.shape[0]):
+                acc0[:] = 0.0
+                acc1[:] = 0.0
+                for i in range(starts[ch], mids[ch]):
+                    r = order[i]
+                    v = dy[ll, r, m]
+                    for k in range(width):
+                        acc0[k] = v * x[ll, r, k] + acc0[k]
+                for i in range(mids[ch], starts[ch + 1]):
+                    r = order[i]
+                    v = dy[ll, r, m]
+                    for k in range(width):
+                        acc1[k] = v * x[ll, r, k] + acc1[k]
+                for k in range(width):
+                    out[ll, m, k] = out[ll, m, k] + (acc0[k] + acc1[k])
+    return out
+
+
+@_jit
+def rows_sum(dy: np.ndarray, chunk: int) -> np.ndarray:
+    """dy (L, R, M) summed over R -> (L, M), in einsum's "lrm->lm" order: row after row from 0 for M > 1;
+    for M = 1 numpy's `sum_of_arr` on each chunk (2 lanes; each block of 8 adds its pairs as
+    ((p0 + p1) + (p2 + p3)) before the lane's running sum; then the tail pairs), added to the output as
+    (lane 0 + lane 1) + out."""
+    count, rows, width = dy.shape
+    out = np.zeros((count, width))
+    if width != 1:
+        for ll in range(count):
+            for r in range(rows):
+                for m in range(width):
+                    out[ll, m] = dy[ll, r, m] + out[ll, m]
+        return out
+    for ll in range(count):
+        for first in range(0, rows, chunk):
+            end = min(rows, first + chunk)
+            s0, s1, r = 0.0, 0.0, first
+            while r + 8 <= end:
+                s0 = ((dy[ll, r, 0] + dy[ll, r + 2, 0]) + (dy[ll, r + 4, 0] + dy[ll, r + 6, 0])) + s0
+                s1 = ((dy[ll, r + 1, 0] + dy[ll, r + 3, 0]) + (dy[ll, r + 5, 0] + dy[ll, r + 7, 0])) + s1
+                r += 8
+            while r + 2 <= end:
+                s0 = dy[ll, r, 0] + s0
+                s1 = dy[ll, r + 1, 0] + s1
+                r += 2
+            if r < end:
+                s0 = dy[ll, r, 0] + s0
+            out[ll, 0] = (s0 + s1) + out[ll, 0]
+    return out
+
+
+# --- elementary functions (mjarl.nn.exact's formulas, per element) ---------------------------------------
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_INV_LN2 = 1.44269504088896338700e00
+_SQRT_HALF = 0.70710678118654752440
+_EXP_MAX = 709.0
+_EXP_MIN = -745.0
+_EXPM1_SMALL = 0.25
+_EXP_TERMS = 14
+_ATANH_TERMS = 12
+SOFTPLUS_THRESHOLD = 20.0
+_EXP_C = np.ones(_EXP_TERMS + 1)
+for _n in range(1, _EXP_TERMS + 1):
+    _EXP_C[_n] = _EXP_C[_n - 1] / _n
+_ATANH_C = np.array([1.0 / (2 * i + 1) for i in range(_ATANH_TERMS)])
+
+
+@_inline
+def _horner(c: np.ndarray, first: int, x: float) -> float:
+    """sum_i c[first + i] x^i from the highest power down, as `exact._horner`."""
+    last = c.shape[0] - 1
+    out = x * c[last]
+    out = out + c[last - 1]
+    for i in range(last - 2, first - 1, -1):
+        out = out * x
+        out = out + c[i]
+    return out
+
+
+@_inline
+def exp1(x: float) -> float:
+    """`exact.exp` of one value."""
+    if np.isnan(x):
+        return np.nan
+    if x > _EXP_MAX:
+        return np.inf
+    if x < _EXP_MIN:
+        return 0.0
+    k = np.rint(x * _INV_LN2)
+    r = (x - k * _LN2_HI) - k * _LN2_LO
+    return math.ldexp(_horner(_EXP_C, 0, r), int(k))
+
+
+@_inline
+def expm1_1(x: float) -> float:
+    """`exact.expm1` of one value."""
+    if abs(x) < _EXPM1_SMALL:
+        return x * _horner(_EXP_C, 1, x)
+    return exp1(x) - 1.0
+
+
+@_inline
+def tanh1(x: float) -> float:
+    """`exact.tanh` of one value."""
+    a = abs(x)
+    if a > 20.0:  # noqa: PLR1730 (not min(): NaN stays NaN, as np.minimum keeps it)
+        a = 20.0
+    em = expm1_1(2.0 * a)
+    t = em / (em + 2.0)
+    return -t if x < 0 else t
+
+
+@_inline
+def sigmoid1(x: float) -> float:
+    """`exact.sigmoid` of one value."""
+    z = exp1(-abs(x))
+    return 1.0 / (1.0 + z) if x >= 0 else z / (1.0 + z)
+
+
+@_inline
+def log_1(x: float) -> float:
+    """`exact.log` of one value."""
+    if np.isnan(x):
+        return np.nan
+    if x == 0:
+        return -np.inf
+    if x < 0:
+        return np.nan
+    if np.isinf(x):
+        return np.inf
+    m, e = math.frexp(x)
+    if m < _SQRT_HALF:
+        m = m * 2.0
+        e -= 1
+    ef = float(e)
+    s = (m - 1.0) / (m + 1.0)
+    s2 = s * s
+    series = _horner(_ATANH_C, 0, s2)
+    return ef * _LN2_HI + (ef * _LN2_LO + 2.0 * s * series)
+
+
+@_inline
+def log1p1(x: float) -> float:
+    """`exact.log1p` of one value."""
+    u = 1.0 + x
+    d = u - 1.0
+    if d == 0:
+        return x
+    logu = log_1(u)
+    if np.isnan(logu):  # numpy's product kept this NaN (its first operand), whatever x / d is
+        return np.nan
+    return logu * (x / d)
+
+
+@_inline
+def softplus1(x: float) -> float:
+    """`exact.softplus` of one value."""
+    if x > SOFTPLUS_THRESHOLD:
+        return x
+    return log1p1(exp1(x))
+
+
+@_jit
+def exp(x: np.ndarray) -> np.ndarray:
+    """`exp1` of each element of a 1-d array."""
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        out[i] = exp1(x[i])
+    return out
+
+
+@_jit
+def expm1(x: np.ndarray) -> np.ndarray:
+    """`expm1_1` of each element of a 1-d array."""
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        out[i] = expm1_1(x[i])
+    return out
+
+
+@_jit
+def log(x: np.ndarray) -> np.ndarray:
+    """`log_1` of each element of a 1-d array."""
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        out[i] = log_1(x[i])
+    return out
+
+
+@_jit
+def log1p(x: np.ndarray) -> np.ndarray:
+    """`log1p1` of each element of a 1-d array."""
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        out[i] = log1p1(x[i])
+    return out
+
+
+@_jit
+def tanh(x: np.ndarray) -> np.ndarray:
+    """`tanh1` of each element of a 1-d array."""
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        out[i] = tanh1(x[i])
+    return out
+
+
+@_jit
+def sigmoid(x: np.ndarray) -> np.ndarray:
+    """`sigmoid1` of each element of a 1-d array."""
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        out[i] = sigmoid1(x[i])
+    return out
+
+
+@_jit
+def softplus(x: np.ndarray) -> np.ndarray:
+    """`softplus1` of each element of a 1-d array."""
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        out[i] = softplus1(x[i])
+    return out
+
+
+@_jit
+def lstm_gates(gates: np.ndarray) -> np.ndarray:
+    """`exact.lstm_gates` of (R, 4H) pre-activations -> (R, 4H) activations, the cell gate's quarter as
+    2 sigmoid(2x) - 1 (tanh), the others sigmoid."""
+    rows, width = gates.shape
+    size = width // 4
+    out = np.empty_like(gates)
+    for r in range(rows):
+        for j in range(width):
+            if 2 * size <= j < 3 * size:
+                out[r, j] = 2.0 * sigmoid1(gates[r, j] * 2.0) - 1.0
+            else:
+                out[r, j] = sigmoid1(gates[r, j])
+    return out
