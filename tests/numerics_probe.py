@@ -1,7 +1,8 @@
 """Run as a script by tests/test_machine_independence.py, under one setting of CPU kernel choices: prints
 one JSON object with the SHA-256 of mjarl's results (short `paper`, `a2c` and `strong` attacks, a
 drive of each shipped and zoo follower of the goldens) and of canaries (numpy's matmul and exp, a torch
-MLP, torch's normal sampler) that show the setting did reach other kernels."""
+MLP, torch's normal sampler, a numba sum compiled with fastmath) that show the setting did reach other
+kernels."""
 
 from __future__ import annotations
 
@@ -36,7 +37,17 @@ def attack_rows(settings: dict | None = None, **kwargs) -> str:
         return sha((Path(tmp) / "run" / "episodes.csv").read_bytes())
 
 
+def _fastmath_sum(x: np.ndarray) -> float:
+    total = 0.0
+    for i in range(x.shape[0]):
+        total += x[i] * x[i]
+    return total
+
+
 def canaries() -> dict:
+    import numba
+
+    fastmath_sum = numba.njit(fastmath=True, cache=False)(_fastmath_sum)  # reassociated and fused per CPU
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
     x, w, v = rng.standard_normal((16, 50)), rng.standard_normal((50, 50)), rng.uniform(-30, 30, 4096)
@@ -46,6 +57,7 @@ def canaries() -> dict:
         out = mlp(torch.from_numpy(x).float())
     return {"numpy_matmul": sha((x @ w).tobytes()), "numpy_exp": sha(np.exp(v).tobytes()),
             "torch_mlp": sha(out.numpy().tobytes()),
+            "numba_fastmath": sha(np.float64(fastmath_sum(v / 7.0)).tobytes()),
             "torch_randn": sha(torch.randn(64, generator=torch.Generator().manual_seed(0)).numpy().tobytes())}
 
 

@@ -5,8 +5,9 @@ short `strong` attack (against the zoo's ACC) and a drive of each follower of th
 il_naturalistic and zoo followers) in a fresh process, once as this machine chooses its kernels and once with
 other choices forced, the way another CPU would make them: OpenBLAS's Prescott kernels, numpy without its
 AVX2 (x86-64-v3) loops, ATen's default (non-vectorised) capability, MKL's compatible code path, glibc's
-libm without its FMA variants. The results must be equal, byte for byte; the canaries (numpy's matmul
-and exp, a torch MLP, torch's normal sampler) must differ, which shows that the forced setting did reach
+libm without its FMA variants, numba compiling for a generic x86-64 CPU (SSE2, no FMA: mjarl.nn.kernels).
+The results must be equal, byte for byte; the canaries (numpy's matmul and exp, a torch MLP, torch's
+normal sampler, a numba sum compiled with fastmath) must differ, which shows that the forced setting did reach
 other kernels, so that the equality is not vacuous."""
 
 import json
@@ -24,12 +25,15 @@ OTHER_KERNELS = {
     "ATEN_CPU_CAPABILITY": "default",
     "MKL_CBWR": "COMPATIBLE",
     "GLIBC_TUNABLES": "glibc.cpu.hwcaps=-AVX2,-FMA,-AVX2_Usable,-FMA_Usable",
+    "NUMBA_CPU_NAME": "generic",
 }
-KERNEL_VARIABLES = (*OTHER_KERNELS, "OPENBLAS_L2_SIZE", "MKL_ENABLE_INSTRUCTIONS")
+KERNEL_VARIABLES = (*OTHER_KERNELS, "OPENBLAS_L2_SIZE", "MKL_ENABLE_INSTRUCTIONS", "NUMBA_CPU_FEATURES")
 
 
 def _probe(extra: dict) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in KERNEL_VARIABLES}
+    # the probe imports the mjarl these tests run on (a script's path puts tests/, not the checkout, first)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(PROBE.parents[1]), env.get("PYTHONPATH")]))
     done = subprocess.run([sys.executable, str(PROBE)], env={**env, **extra}, capture_output=True, text=True,
                           timeout=600, check=False)
     assert done.returncode == 0, done.stderr[-2000:]

@@ -292,10 +292,7 @@ def log1p1(x: float) -> float:
     d = u - 1.0
     if d == 0:
         return x
-    logu = log_1(u)
-    if np.isnan(logu):  # numpy's product kept this NaN (its first operand), whatever x / d is
-        return np.nan
-    return logu * (x / d)
+    return log_1(u) * (x / d)
 
 
 @_inline
