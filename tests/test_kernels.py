@@ -178,3 +178,25 @@ def test_the_kernels_are_compiled_without_fastmath():
     assert kernels.FASTMATH is False
     for name in ("contract", "contract_rows", "linear", "rows_sum", "exp", "tanh", "lstm_gates"):
         assert getattr(kernels, name).targetoptions.get("fastmath", False) is False, name
+
+
+def _kernels_in_a_subprocess(env: dict) -> subprocess.CompletedProcess:
+    script = "import numpy as np; from mjarl.nn import kernels; print(kernels.exp(np.array([1.0]))[0])"
+    root = str(Path(__file__).parents[1])
+    env = {**os.environ, **env, "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
+    return subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600)
+
+
+def test_a_read_only_install_caches_under_the_users_cache_or_compiles_in_memory(tmp_path):
+    """Where the package's own folder cannot take the cache (a read-only site-packages: here the in-tree
+    locator left out), numba caches under the user's cache directory; where nothing can be written, the
+    kernels still run, compiled in memory."""
+    done = _kernels_in_a_subprocess({"NUMBA_CACHE_LOCATOR_CLASSES": "UserWideCacheLocator",
+                                     "XDG_CACHE_HOME": str(tmp_path / "cache")})
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert float(done.stdout) == float(exact.exp(np.array([1.0]))[0])
+    assert list((tmp_path / "cache").rglob("*.nbi")), "the index of the cached kernels"
+    done = _kernels_in_a_subprocess({"NUMBA_CACHE_LOCATOR_CLASSES": "UserProvidedCacheLocator",
+                                     "NUMBA_CACHE_DIR": "/proc/mjarl-no-cache"})
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert float(done.stdout) == float(exact.exp(np.array([1.0]))[0])
