@@ -89,12 +89,56 @@ def sum_plan(count: int, chunk: int) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return order, starts, mids
 
 
+@_inline
+def _linear_across_rows(x: np.ndarray, w: np.ndarray, chunk: int) -> np.ndarray:
+    """`linear` vectorised across rows (x copied transposed per learner): the same sums in the same order."""
+    count, rows, size = x.shape
+    width = w.shape[1]
+    order, starts, mids = sum_plan(size, chunk)
+    xt = np.empty((size, rows))
+    out = np.zeros((count, rows, width))
+    acc0 = np.empty(rows)
+    acc1 = np.empty(rows)
+    total = np.empty(rows)
+    for ll in range(count):
+        for r in range(rows):
+            for k in range(size):
+                xt[k, r] = x[ll, r, k]
+        for m in range(width):
+            total[:] = 0.0
+            for ch in range(mids.shape[0]):
+                acc0[:] = 0.0
+                acc1[:] = 0.0
+                for i in range(starts[ch], mids[ch]):
+                    c = order[i]
+                    v = w[ll, m, c]
+                    for r in range(rows):
+                        acc0[r] = xt[c, r] * v + acc0[r]
+                for i in range(mids[ch], starts[ch + 1]):
+                    c = order[i]
+                    v = w[ll, m, c]
+                    for r in range(rows):
+                        acc1[r] = xt[c, r] * v + acc1[r]
+                for r in range(rows):
+                    total[r] = total[r] + (acc0[r] + acc1[r])
+            for r in range(rows):
+                out[ll, r, m] = total[r]
+    return out
+
+
 @_jit
 def contract(a: np.ndarray, b: np.ndarray, chunk: int) -> np.ndarray:
     """out[l, r, j] = sum_c a[l, r, c] b[l, c, j] in einsum's order over c (`sum_plan`): a (L, R, C),
     b (L, C, J) -> (L, R, J). Vectorised across j (independent outputs), each sum in its fixed order."""
     count, rows, size = a.shape
     width = b.shape[2]
+    if width < 8:  # too few outputs to vectorise across: across rows instead, b's columns as rows
+        bt = np.empty((count, width, size))
+        for ll in range(count):
+            for c in range(size):
+                for j in range(width):
+                    bt[ll, j, c] = b[ll, c, j]
+        return _linear_across_rows(a, bt, chunk)
     order, starts, mids = sum_plan(size, chunk)
     out = np.zeros((count, rows, width))
     acc0 = np.empty(width)
@@ -124,6 +168,8 @@ def linear(x: np.ndarray, w: np.ndarray, chunk: int) -> np.ndarray:
     """x (L, R, K) times w (L, M, K) transposed -> (L, R, M): `contract` with w's rows as columns (copied
     per learner, so that the loop over outputs runs along memory)."""
     count, width, size = w.shape
+    if width < 8:  # too few outputs to vectorise across: across rows instead
+        return _linear_across_rows(x, w, chunk)
     wt = np.empty((count, size, width))
     for ll in range(count):
         for m in range(width):
@@ -132,14 +178,36 @@ def linear(x: np.ndarray, w: np.ndarray, chunk: int) -> np.ndarray:
     return contract(x, wt, chunk)
 
 
-@_jit
-def contract_rows(dy: np.ndarray, x: np.ndarray, chunk: int) -> np.ndarray:
-    """out[l, m, k] = sum_r dy[l, r, m] x[l, r, k] in einsum's order over r: dy (L, R, M), x (L, R, K) ->
-    (L, M, K) (a weight gradient), vectorised across k."""
-    count, rows, width_m = dy.shape
+@_inline
+def _weight_across_m(dy: np.ndarray, x: np.ndarray, order: np.ndarray, starts: np.ndarray, mids: np.ndarray,
+                     out: np.ndarray) -> None:
+    count, _, width_m = dy.shape
+    acc0 = np.empty(width_m)
+    acc1 = np.empty(width_m)
+    for ll in range(count):
+        for k in range(x.shape[2]):
+            for ch in range(mids.shape[0]):
+                acc0[:] = 0.0
+                acc1[:] = 0.0
+                for i in range(starts[ch], mids[ch]):
+                    r = order[i]
+                    v = x[ll, r, k]
+                    for m in range(width_m):
+                        acc0[m] = dy[ll, r, m] * v + acc0[m]
+                for i in range(mids[ch], starts[ch + 1]):
+                    r = order[i]
+                    v = x[ll, r, k]
+                    for m in range(width_m):
+                        acc1[m] = dy[ll, r, m] * v + acc1[m]
+                for m in range(width_m):
+                    out[ll, m, k] = out[ll, m, k] + (acc0[m] + acc1[m])
+
+
+@_inline
+def _weight_across_k(dy: np.ndarray, x: np.ndarray, order: np.ndarray, starts: np.ndarray, mids: np.ndarray,
+                     out: np.ndarray) -> None:
+    count, _, width_m = dy.shape
     width = x.shape[2]
-    order, starts, mids = sum_plan(rows, chunk)
-    out = np.zeros((count, width_m, width))
     acc0 = np.empty(width)
     acc1 = np.empty(width)
     for ll in range(count):
@@ -159,6 +227,19 @@ def contract_rows(dy: np.ndarray, x: np.ndarray, chunk: int) -> np.ndarray:
                         acc1[k] = v * x[ll, r, k] + acc1[k]
                 for k in range(width):
                     out[ll, m, k] = out[ll, m, k] + (acc0[k] + acc1[k])
+
+
+@_jit
+def contract_rows(dy: np.ndarray, x: np.ndarray, chunk: int) -> np.ndarray:
+    """out[l, m, k] = sum_r dy[l, r, m] x[l, r, k] in einsum's order over r: dy (L, R, M), x (L, R, K) ->
+    (L, M, K) (a weight gradient), vectorised across the longer of m and k."""
+    count, rows, width_m = dy.shape
+    order, starts, mids = sum_plan(rows, chunk)
+    out = np.zeros((count, width_m, x.shape[2]))
+    if x.shape[2] < width_m:
+        _weight_across_m(dy, x, order, starts, mids, out)
+    else:
+        _weight_across_k(dy, x, order, starts, mids, out)
     return out
 
 
@@ -209,6 +290,10 @@ _EXP_C = np.ones(_EXP_TERMS + 1)
 for _n in range(1, _EXP_TERMS + 1):
     _EXP_C[_n] = _EXP_C[_n - 1] / _n
 _ATANH_C = np.array([1.0 / (2 * i + 1) for i in range(_ATANH_TERMS)])
+_POW2_LOW = -1021
+_POW2 = np.array([math.ldexp(1.0, k) for k in range(_POW2_LOW, 1024)])
+"""2^k for k in [-1021, 1023]: e^r (in [0.7, 1.42]) times one of them is exact and normal, so it equals
+ldexp's result; below, the result can be subnormal (one rounding), left to ldexp itself."""
 
 
 @_inline
@@ -234,7 +319,10 @@ def exp1(x: float) -> float:
         return 0.0
     k = np.rint(x * _INV_LN2)
     r = (x - k * _LN2_HI) - k * _LN2_LO
-    return math.ldexp(_horner(_EXP_C, 0, r), int(k))
+    ki = int(k)
+    if ki >= _POW2_LOW:
+        return _horner(_EXP_C, 0, r) * _POW2[ki - _POW2_LOW]
+    return math.ldexp(_horner(_EXP_C, 0, r), ki)
 
 
 @_inline
