@@ -5,7 +5,7 @@ of the paper A2C's rollout step, its update (forward, backward over 20 steps) an
 with `mjarl.nn.exact`'s functions as compiled now and as numpy computed them (tests/exact_numpy.py),
 interleaved round by round. Both give the same bytes (checked here too).
 
-    PYTHONPATH=. python benchmarks/kernels_ab.py [--rounds 5] [--seconds 1]
+    PYTHONPATH=. python benchmarks/kernels_ab.py [--rounds 5] [--seconds 1] [--smoke]
 
 (PYTHONPATH=.: a script's own folder comes first on sys.path, so without it an editable install of
 another checkout would be measured.)
@@ -66,9 +66,9 @@ def workloads(learners: int = 16, worlds: int = 16, steps: int = 20) -> dict:
         mu, (h, _) = follower(raw, follower.initial_state(learners * worlds))
         return mu, h
 
-    return {"paper A2C rollout step (actor + critic, 16 x 16)": rollout_step,
-            "paper A2C update (20 steps, forward + backward)": update,
-            "rl follower inference (256 worlds)": follow}
+    return {f"paper A2C rollout step (actor + critic, {learners} learners x {worlds} worlds)": rollout_step,
+            f"paper A2C update ({steps} steps, forward + backward)": update,
+            f"rl follower inference ({learners * worlds} worlds)": follow}
 
 
 def same(a, b) -> bool:
@@ -79,8 +79,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--seconds", type=float, default=1.0, help="CPU seconds per workload, backend and round")
+    parser.add_argument("--smoke", action="store_true", help="2 learners of 4 worlds, 2 steps, one short round")
     args = parser.parse_args()
-    work = workloads()
+    if args.smoke:
+        args.rounds, args.seconds = 1, 0.05
+    work = workloads(2, 4, 2) if args.smoke else workloads()
     for name, fn in work.items():
         use("compiled")
         ours = fn()
