@@ -14,11 +14,15 @@ before them (no method version changed; tests/test_kernels.py compares both on a
   x86-64 baseline: 2 float64 lanes). Lane 0 takes the even terms and lane 1 the odd ones; within each
   block of 8 terms the products enter the lane's running sum from the block's last pair to its first,
   the tail pairs then in order (an odd last term in lane 0), and the result is 0 + (lane 0 + lane 1).
-  `lane_order` lists that order; it depends on K alone, so a row's result does not depend on its batch.
+  Where einsum ran its buffered loop (an iterator of 1 or of more than 3 axes longer than 1), it took at
+  most 8,192 terms a call and added each call's sum to the output; `sum_plan` lists that order. It
+  depends on K (and that loop choice) alone, so a row's result does not depend on its batch, nor, unlike
+  einsum's, on the operands' memory layout (the callers pass contiguous arrays, as they always did).
 - A sum over rows of a single column is numpy's `sum_of_arr` (pairs of vectors added first); over rows
   of several columns, a running sum row after row (`contig_one`), as einsum's "lrm->lm" does.
 - exp, expm1, log, log1p, tanh, sigmoid and softplus are `exact`'s formulas written per element in the
-  same operation order (Horner one multiply and one add a term).
+  same operation order (Horner one multiply and one add a term). A NaN's sign may differ from numpy's
+  where two NaNs meet (IEEE leaves it open, and numpy's own loops differ there).
 
 Caching: `cache=True` writes each compiled kernel beside this file (`__pycache__`) where that is writable,
 else under the user's cache directory (numba's `NUMBA_CACHE_DIR`, default ~/.cache/numba), so a read-only
