@@ -2,6 +2,7 @@
 timed to the second, that fill the whole 60 s episode.
 
     python benchmarks/acc_resonance.py [--friction 0.9 0.6] [--cycles 1 2 3]
+    python benchmarks/acc_resonance.py --smoke     # three cycles at two timings, dry road (CI)
 
 A constructed lead through `mjarl.testing.simulate` (no attack method): from 34 m/s and a 2 s headway it
 cruises 4 s, then repeats a cycle of full braking (-6 m/s^2) for 3 s (to the range's floor of 17 m/s),
@@ -53,7 +54,10 @@ def main() -> None:
     parser.add_argument("--cycles", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--holds-low", type=int, nargs="+", default=[1, 2, 3, 4, 5, 6])
     parser.add_argument("--holds-high", type=int, nargs="+", default=[2, 3, 4, 5, 6, 7, 8])
+    parser.add_argument("--smoke", action="store_true", help="three cycles, H 4 s and C 4 or 8 s, friction 0.9")
     args = parser.parse_args()
+    if args.smoke:
+        args.friction, args.cycles, args.holds_low, args.holds_high = [0.9], [3], [4], [4, 8]
     for friction in args.friction:
         for cycles in args.cycles:
             print(f"\nfriction {friction}, {cycles} cycle(s): lowest min t_h, s (X: collision); rows H, columns C")
