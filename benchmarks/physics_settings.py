@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from conftest import brake_from_30_mps, make_worlds  # noqa: E402
 
 from mjarl import suite  # noqa: E402
-from mjarl.sim.vehicle import GRAVITY_MPS2, UD_SPEED_START  # noqa: E402
+from mjarl.sim.kernels import GRAVITY_MPS2, UD_SPEED_START  # noqa: E402
 
 FRICTIONS = np.array([0.4, 0.55, 0.7, 0.85, 1.0])
 

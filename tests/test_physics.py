@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import brake_from_30_mps, make_worlds
 
-from mjarl.sim.vehicle import GRAVITY_MPS2, UD_SPEED_START
+from mjarl.sim.kernels import GRAVITY_MPS2, UD_SPEED_START
 
 FRICTIONS = [0.4, 0.55, 0.7, 0.85, 1.0]
 

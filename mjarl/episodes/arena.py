@@ -15,9 +15,10 @@ from mjarl.agents import batched, controllers, followers, leads
 from mjarl.errors import ConfigError
 from mjarl.sim import kernels
 from mjarl.sim.core import EpisodeStart, Observation, WorldBatch, check_accel, reward
+from mjarl.sim.kernels import UD_ACCEL_CMD
 from mjarl.sim.pack import PhysicsPack
 from mjarl.sim.spec import TaskSpec
-from mjarl.sim.vehicle import UD_ACCEL_CMD, ControllerConfig
+from mjarl.sim.vehicle import ControllerConfig
 
 EPISODE_STREAM, DRIVER_STREAM = 0, 1
 

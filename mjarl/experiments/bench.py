@@ -32,8 +32,9 @@ from mjarl.errors import ConfigError
 from mjarl.learn.a2c import scale_obs
 from mjarl.nn import stacked
 from mjarl.sim.core import WorldBatch
+from mjarl.sim.kernels import UD_ACCEL_CMD
 from mjarl.sim.spec import LEGACY_PHYSICS
-from mjarl.sim.vehicle import UD_ACCEL_CMD, load_highway
+from mjarl.sim.vehicle import load_highway
 from mjarl.testing import methods
 
 FOLLOWER = "il"

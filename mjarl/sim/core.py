@@ -20,15 +20,14 @@ from numpy.typing import ArrayLike
 
 from mjarl.errors import ConfigError, MjarlError
 from mjarl.sim import kernels
-from mjarl.sim.kernels import HEADWAY_MAX_S, HEADWAY_SPEED_FLOOR_MPS  # defined there: the kernels compile them in
-from mjarl.sim.spec import TaskSpec
-from mjarl.sim.vehicle import (
+from mjarl.sim.kernels import (  # defined there: the kernels compile them in
+    HEADWAY_MAX_S,
+    HEADWAY_SPEED_FLOOR_MPS,
     UD_ACCEL_CMD,
     UD_SPEED_START,
-    ControllerConfig,
-    HighwayModel,
-    load_highway,
 )
+from mjarl.sim.spec import TaskSpec
+from mjarl.sim.vehicle import ControllerConfig, HighwayModel, load_highway
 
 INVERSE_HEADWAY_CAP = 100.0
 """The paper's reward cap: min(1/t_h, 100)."""

@@ -44,6 +44,10 @@ HEADWAY_SPEED_FLOOR_MPS = 0.5
 HEADWAY_MAX_S = 100.0
 """t_h is capped here: a very slow follower far behind has headway 'plenty', not 'thousands of s'.
 (Both are `mjarl.sim.core`'s, defined here so that the kernels that compile them in import nothing of mjarl.)"""
+UD_SPEED_START = {"follower": 0, "lead": 1}
+UD_ACCEL_CMD = {"follower": 2, "lead": 3}
+"""Slots of each car's controller memory in MjData.userdata (`mjarl.sim.vehicle.USERDATA_FIELDS`): its speed at
+the control step's start and its commanded acceleration."""
 
 
 def jit(fn: Callable[..., Any]) -> Any:
@@ -231,8 +235,6 @@ def outcome(episode_step: np.ndarray, episode_steps: int, collision: np.ndarray,
 
 def tables(cars: list) -> tuple[np.ndarray, np.ndarray]:
     """(ints (2, 16), floats (2, 10)) of `mjarl.sim.vehicle.CarAddress`es [follower, lead] (module docstring)."""
-    from mjarl.sim.vehicle import UD_ACCEL_CMD, UD_SPEED_START
-
     ints = np.array([[car.qvel_x, car.qpos_x, *car.wheel_qvel, *car.actuators, *car.tyre_pairs,
                       UD_SPEED_START[car.name], UD_ACCEL_CMD[car.name]] for car in cars], dtype=np.int64)
     floats = np.array([[car.effective_mass_kg, car.wheel_radius_m, car.wheel_inertia_kgm2, *car.static_wheel_load_n,

@@ -23,8 +23,7 @@ WHEELS = ("fl", "fr", "rl", "rr")  # front wheels first: brake shares index by t
 # Per-world controller memory kept in MjData.userdata, so that it is part of the simulation state that
 # resets, checkpoints and replays carry (a Task holds no simulator state).
 USERDATA_FIELDS = ("follower_speed_at_step_start", "lead_speed_at_step_start", "follower_accel_cmd", "lead_accel_cmd")
-UD_SPEED_START = {"follower": 0, "lead": 1}
-UD_ACCEL_CMD = {"follower": 2, "lead": 3}
+# UD_SPEED_START and UD_ACCEL_CMD (their slots per car) live in mjarl.sim.kernels, which reads them
 
 
 class ModelError(MjarlError):
