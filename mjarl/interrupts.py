@@ -47,7 +47,28 @@ def _record(signum: int, frame: object) -> None:
 
 def _raise(signum: int, frame: object) -> None:
     _received.append(signum)
+    if _in_swallowing_callback(frame):
+        # An exception raised here would be printed as "Exception ignored in ..." and lost: deliver the signal
+        # again once the callback (a few bytecodes) has returned.
+        _redeliver_soon(signum)
+        return
     raise Interrupted(signum)
+
+
+def _in_swallowing_callback(frame: object) -> bool:
+    """Whether `frame` is importlib's module-lock weakref callback, where Python ignores exceptions (a
+    signal lands there when it comes while a lazy import releases its lock)."""
+    code = getattr(frame, "f_code", None)
+    return code is not None and code.co_name == "cb" and code.co_filename.startswith("<frozen importlib")
+
+
+def _redeliver_soon(signum: int, delay_s: float = 0.01) -> None:
+    import threading
+
+    _received.remove(signum)  # it is recorded again when it comes back
+    timer = threading.Timer(delay_s, signal.raise_signal, (signum,))
+    timer.daemon = True
+    timer.start()
 
 
 def _main_thread() -> bool:

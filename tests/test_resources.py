@@ -272,6 +272,25 @@ def test_a_signal_that_library_code_swallows_is_not_lost(monkeypatch, capsys):
     assert cli.main(["adversaries"]) == 0  # and nothing stale is left on record
 
 
+def test_a_signal_inside_importlibs_lock_callback_comes_again_after_it():
+    """A signal that lands in importlib's module-lock weakref callback (a lazy import, after `start_cli`)
+    used to raise there, where Python prints "Exception ignored in" with a traceback and drops it."""
+    import types
+
+    from mjarl import interrupts
+
+    module = compile("def cb():\n    pass\n", "<frozen importlib._bootstrap>", "exec")
+    callback = types.SimpleNamespace(f_code=next(c for c in module.co_consts if isinstance(c, types.CodeType)))
+    with interrupts.start_cli():
+        try:
+            interrupts._raise(signal.SIGINT, callback)
+        except interrupts.Interrupted:
+            pytest.fail("raised inside importlib's callback, where Python drops it")
+        with pytest.raises(interrupts.Interrupted):
+            time.sleep(2.0)  # delivered again: raised here, in ordinary code
+        assert interrupts.received() == signal.SIGINT
+
+
 def _with_func(parser, func):
     parser.set_defaults(func=func)
     for action in parser._subparsers._group_actions:  # type: ignore[union-attr]
