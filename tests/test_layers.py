@@ -20,7 +20,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("mjarl.agents",),
     ("mjarl.nn", "mjarl.sim"),
     ("mjarl.files",),
-    ("mjarl.workers", "mjarl.interrupts", "mjarl.reading"),
+    ("mjarl.workers", "mjarl.interrupts", "mjarl.reading", "mjarl.compiled"),
     ("mjarl.errors", "mjarl.version", "mjarl.platform"),
 )
 """Highest first. A module may import its own subpackage, any lower layer, and nothing above or beside it.

@@ -24,36 +24,18 @@ before them (no method version changed; tests/test_kernels.py compares both on a
   same operation order (Horner one multiply and one add a term). A NaN's sign may differ from numpy's
   where two NaNs meet (IEEE leaves it open, and numpy's own loops differ there).
 
-Caching: `cache=True` writes each compiled kernel beside this file (`__pycache__`) where that is writable,
-else under the user's cache directory (numba's `NUMBA_CACHE_DIR`, default ~/.cache/numba), so a read-only
-install still starts fast after its first run; where neither is writable the kernels compile each run.
+Compile settings and caching (also where nothing is writable): `mjarl.compiled`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any
 
-import numba
 import numpy as np
 
-FASTMATH = False
-"""Never true in mjarl: the machine-independence test fails if any kernel reassociates or contracts."""
-
-
-def _jit(fn: Callable[..., Any]) -> Any:
-    """`numba.njit` with mjarl's settings: IEEE semantics (no fastmath; numpy's error model, so a division
-    by zero gives inf or nan, as numpy does), cached on disk where a cache directory can be written."""
-    try:
-        return numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy", nogil=True)(fn)
-    except RuntimeError:  # no writable cache location: compile in memory each run
-        return numba.njit(cache=False, fastmath=FASTMATH, error_model="numpy", nogil=True)(fn)
-
-
-def _inline(fn: Callable[..., Any]) -> Any:
-    """A helper compiled into the kernels that call it."""
-    return numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")(fn)
+from mjarl.compiled import FASTMATH  # noqa: F401  # re-exported: tests check it
+from mjarl.compiled import inline as _inline
+from mjarl.compiled import jit as _jit
 
 
 # --- fixed-order sums -----------------------------------------------------------------------------------

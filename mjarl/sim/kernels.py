@@ -25,11 +25,10 @@ follower, one row for every world or one per world.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any
-
-import numba
 import numpy as np
+
+from mjarl.compiled import inline as _inline
+from mjarl.compiled import jit
 
 GRAVITY_MPS2 = 9.81
 """Standard gravity, m/s^2 (`mjarl.sim.vehicle` re-exports it)."""
@@ -48,19 +47,6 @@ UD_SPEED_START = {"follower": 0, "lead": 1}
 UD_ACCEL_CMD = {"follower": 2, "lead": 3}
 """Slots of each car's controller memory in MjData.userdata (`mjarl.sim.vehicle.USERDATA_FIELDS`): its speed at
 the control step's start and its commanded acceleration."""
-
-
-def jit(fn: Callable[..., Any]) -> Any:
-    """A kernel: `numba.njit` with IEEE semantics (no fastmath; numpy's error model), cached on disk where it can be."""
-    try:
-        return numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True)(fn)
-    except RuntimeError:  # no writable cache location: compile in memory each run
-        return numba.njit(cache=False, fastmath=False, error_model="numpy", nogil=True)(fn)
-
-
-def _inline(fn: Callable[..., Any]) -> Any:
-    """A helper compiled into the kernels that call it."""
-    return numba.njit(inline="always", fastmath=False, error_model="numpy")(fn)
 
 
 @_inline
