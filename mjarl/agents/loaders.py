@@ -51,8 +51,8 @@ class TorchScriptFollower:
 
     def act(self, obs: Observation) -> np.ndarray:
         """Run the module on the batch of observations."""
-        with self._torch.no_grad():
-            out = self.module(self._torch.from_numpy(formats.features(obs, self.inputs)))
+        with self._torch.no_grad():  # `forward` itself: a module loaded here has no Python hooks to run
+            out = self.module.forward(self._torch.from_numpy(formats.features(obs, self.inputs)))
         return out.detach().numpy().astype(np.float64)  # a module may return a view of a parameter
 
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from mjarl.agents import batched, controllers, followers, leads
 from mjarl.errors import ConfigError
-from mjarl.sim.core import EpisodeStart, Observation, WorldBatch, check_accel, observe_outcome, reward_kind
+from mjarl.sim.core import EpisodeStart, Observation, WorldBatch, check_accel, observe_outcome, step_settings
 from mjarl.sim.pack import PhysicsPack
 from mjarl.sim.rows import frozen_value
 from mjarl.sim.spec import TaskSpec
@@ -105,8 +105,8 @@ class Arena:
         self.episode_step = np.zeros(self.num_worlds, dtype=np.int64)
         self.start_speed_mps = np.zeros(self.num_worlds)  # of each world's current episode
         # what every step reads of the task and its driver, looked up once
-        self._reward_kind, self._target_headway_s = reward_kind(spec), float(spec.target_headway_s)
-        self._episode_steps, self._substeps = spec.episode_steps, spec.substeps
+        self._settings = step_settings([spec], [self.num_worlds])
+        self._substeps = spec.substeps
         self.seed(seed)
 
     @property
@@ -246,10 +246,22 @@ class Arena:
         """The outcome half of `step`, once the physics has stepped: the worlds' observation, and their
         rewards, flags and applied commands (one kernel call, `mjarl.sim.core.observe_outcome`)."""
         failed = self.driver.failed if self._guarded else _NONE_FAILED
-        obs, flags, outcome = observe_outcome(self.worlds.kernels, self.episode_step, self._episode_steps, failed,
-                                              self._reward_kind, self._target_headway_s)
+        return self._ended(*observe_outcome(self.worlds.kernels.end_step, self.episode_step, self._settings, failed))
+
+    def _ended(self, obs: Observation, flags: np.ndarray, outcome: np.ndarray) -> Step:
+        """The step whose observation, flags and outcome `observe_outcome` gave (this arena's worlds)."""
         self.obs = obs
         return Step.of(obs, outcome[2], flags[1], flags[2], outcome[0], outcome[1])
+
+    def failed_rows(self) -> np.ndarray:
+        """The follower under test's failures, one per world (False where its guard has no row yet; none
+        failed where nothing guards a follower)."""
+        failed = self.driver.failed if self._guarded else _NONE_FAILED
+        if len(failed) == self.num_worlds:
+            return failed
+        rows = np.zeros(self.num_worlds, dtype=bool)
+        rows[:min(len(failed), self.num_worlds)] = failed[:self.num_worlds]
+        return rows
 
 
 _NONE_FAILED = np.zeros(0, dtype=bool)
@@ -338,6 +350,15 @@ class ArenaPack:
         self.physics = PhysicsPack(specs, worlds_each, nthread=nthread, controller=controller)
         self.arenas = [Arena(spec, n, seed=seed, worlds=worlds)
                        for spec, n, seed, worlds in zip(specs, worlds_each, seeds, self.physics.members, strict=True)]
+        bounds = self.physics.bounds
+        self.spans = list(zip(self.arenas, bounds[:-1], bounds[1:], strict=True))
+        """(arena, its first row, its row after the last) in the pack's rows."""
+        # every arena's episode steps are rows of one array and its tasks' settings rows of one table, so
+        # that one kernel call ends a step of all of them (`_end_all`)
+        self._episode_step = np.zeros(bounds[-1], dtype=np.int64)
+        for arena, start, stop in self.spans:
+            arena.episode_step = self._episode_step[start:stop]
+        self._settings = step_settings(specs, [a.num_worlds for a in self.arenas])
 
     def __len__(self) -> int:
         return len(self.arenas)
@@ -347,7 +368,7 @@ class ArenaPack:
         """Which arenas step (see `PhysicsPack.active`); the others stand still."""
         return self.physics.active
 
-    def step(self, actions: list) -> list[Step | None]:
+    def step(self, actions: list) -> Steps:
         """One control step of every active arena, each with its agent's command (None for inactive ones)."""
         active = [i for i, on in enumerate(self.active) if on]
         # every action before any driver acts: a refused one must advance none
@@ -357,4 +378,32 @@ class ArenaPack:
         self.physics.apply([arena.commands(checked[i], replies[i], checked=True) if i in replies else None
                             for i, arena in enumerate(self.arenas)])
         self.physics.step()
-        return [arena.end_step() if on else None for arena, on in zip(self.arenas, self.active, strict=True)]
+        if self.active.all():
+            return self._end_all()
+        return Steps(arena.end_step() if on else None for arena, on in zip(self.arenas, self.active, strict=True))
+
+    def _end_all(self) -> Steps:
+        """Every arena's `end_step`, in one kernel call over the pack's rows (each world's numbers are those
+        of its arena's own call), with their `joined` step."""
+        failed = np.concatenate([arena.failed_rows() for arena in self.arenas])
+        obs, flags, outcome = observe_outcome(self.physics.end_step, self._episode_step, self._settings, failed)
+        steps = Steps(arena._ended(obs.worlds(start, stop), flags[:, start:stop], outcome[:, start:stop])
+                      for arena, start, stop in self.spans)
+        steps.joined = Step.of(obs, outcome[2], flags[1], flags[2], outcome[0], outcome[1])
+        return steps
+
+
+class Steps(list):
+    """`ArenaPack.step`'s steps, one per arena (None for an arena that stood still), and `joined`: where
+    every arena stepped, all their steps end to end, made by the same kernel call (the values of
+    `rows.join_fields` of them, with no copy; their fields are views of its arrays), else None."""
+
+    joined: Step | None = None
+
+
+def joined_step(steps: list) -> Step | None:
+    """The steps of every arena end to end where all stepped (`Steps.joined`; a lone arena's step is its
+    own), else None."""
+    if isinstance(steps, Steps):
+        return steps.joined
+    return steps[0] if len(steps) == 1 else None

@@ -31,7 +31,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from mjarl.episodes.arena import Arena
+from mjarl.episodes.arena import Arena, joined_step
 from mjarl.errors import check_number
 from mjarl.nn import exact, nets, stacked
 from mjarl.nn.actions import normalised_to_accel
@@ -166,6 +166,11 @@ def _outcomes(steps: list, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
     """(next scaled observations, rewards, ended, truncated), each (L, N), of one control step of every
     learner's arena (`steps[i]` None: learner i stood still and keeps `obs[i]`)."""
     count, n = obs.shape[:2]
+    joined = joined_step(steps)
+    if joined is not None:  # every learner stepped: its rows of one call's arrays (elementwise, same bytes)
+        truncated = joined.truncated.reshape(count, n)
+        return (scale_obs(joined.obs.agent_vector()).reshape(obs.shape), joined.reward.reshape(count, n),
+                joined.terminated.reshape(count, n) | truncated, truncated)
     next_obs, rewards = obs.copy(), np.zeros((count, n))
     ended, truncated = np.zeros((count, n), dtype=bool), np.zeros((count, n), dtype=bool)
     live = [i for i, step in enumerate(steps) if step is not None]

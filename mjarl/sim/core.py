@@ -86,12 +86,25 @@ class Observation:
     @classmethod
     def of_rows(cls, values: np.ndarray, collision: np.ndarray) -> Observation:
         """The observation whose fields are the rows of `values` (`mjarl.sim.kernels.OBS_ROWS`' order) and
-        `collision`: views, no copies. Made without the generated `__init__`, whose per-field
-        `object.__setattr__` of a frozen dataclass cost 3 us a control step (a third of a gym step's
-        bookkeeping); the object is the same."""
-        fields = dict(zip(kernels.OBS_ROWS, values, strict=True))
-        # `_rows` is not a field: `agent_vector` and `floats_of` read the rows at once
-        return frozen_value(cls, {**fields, "collision": collision, "_rows": values})
+        `collision`: views, no copies. Made without the generated `__init__` (whose per-field
+        `object.__setattr__` of a frozen dataclass cost 3 us a control step), and each float field's view is
+        made on its first read (`__getattr__`): eight views cost 3.5 us a step, and a gym env or a pack's
+        joined rows read none of them. The object is the same: every field reads as it did."""
+        # `_rows` is not a field: `agent_vector`, `floats_of` and the lazy fields read the rows at once
+        return frozen_value(cls, {"collision": collision, "_rows": values})
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        # called only for a missing attribute: a float field of an observation made by `of_rows`, made now
+        index = _OBS_ROW_INDEX.get(name)
+        rows = self.__dict__.get("_rows")
+        if index is None or rows is None:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        view = self.__dict__[name] = rows[index]
+        return view
+
+    def worlds(self, start: int, stop: int) -> Observation:
+        """Worlds start:stop of an observation made by `of_rows`, as one made so (views, no copies)."""
+        return Observation.of_rows(self.__dict__["_rows"][:, start:stop], self.collision[start:stop])
 
     def agent_vector(self) -> np.ndarray:
         """(N, 4) float32 [v_f, a_f, v_rel, t_h]: the adversary's (and RL follower's) observation."""
@@ -118,6 +131,10 @@ class Observation:
         return {f.name: getattr(self, f.name)[i].item() for f in dataclasses.fields(self)}
 
 
+_OBS_ROW_INDEX = {name: i for i, name in enumerate(kernels.OBS_ROWS)}
+"""An `Observation` float field's row in `of_rows`' values."""
+
+
 def headway(gap_m: np.ndarray, follower_speed_mps: np.ndarray) -> np.ndarray:
     """Time headway t_h = x_rel / v_f in s, finite everywhere (0 once the gap closes)."""
     speed = np.maximum(follower_speed_mps, HEADWAY_SPEED_FLOOR_MPS)
@@ -139,22 +156,38 @@ class BoundKernels:
 def bound_kernels(hm: HighwayModel, limits: CommandLimits, controller: ControllerConfig, sim: SimArrays,
                   control_timestep_s: float) -> BoundKernels:
     """`BoundKernels` of the worlds `sim` (their arrays are live views, fixed for the worlds' lifetime)."""
+    return BoundKernels(apply=_bound_apply(hm, limits, controller, sim),
+                        end_step=bound_end_step(hm, sim, control_timestep_s))
+
+
+def bound_end_step(hm: HighwayModel, sim: SimArrays, control_timestep_s: float) -> Callable[..., None]:
+    """`kernels.end_step` of the worlds `sim`, from its episode step on (`BoundKernels.end_step`; a
+    `PhysicsPack`'s, over all its rows)."""
     cars_i, cars_f = hm.kernel_tables
-    return BoundKernels(
-        apply=_bound_apply(hm, limits, controller, sim),
-        end_step=functools.partial(kernels.end_step, sim.qpos, sim.qvel, sim.userdata, sim.sensordata,
-                                   sim.pair_friction, cars_i, cars_f, hm.rear_end_sensor, control_timestep_s))
+    return functools.partial(kernels.end_step, sim.qpos, sim.qvel, sim.userdata, sim.sensordata,
+                             sim.pair_friction, cars_i, cars_f, hm.rear_end_sensor, control_timestep_s)
 
 
-def observe_outcome(bound: BoundKernels, episode_step: np.ndarray, episode_steps: int, failed: np.ndarray,
-                    reward_kind: int, target_s: float) -> tuple[Observation, np.ndarray, np.ndarray]:
-    """`observe`, and the step's outcome in the same kernel call (`mjarl.sim.kernels.end_step`, which
-    advances `episode_step`): (observation, flags (3, N) [collision, terminated, truncated], outcome (3, N)
-    [lead command, follower command, reward])."""
+def observe_outcome(end_step: Callable[..., None], episode_step: np.ndarray,
+                    settings: tuple[np.ndarray, np.ndarray],
+                    failed: np.ndarray) -> tuple[Observation, np.ndarray, np.ndarray]:
+    """`observe`, and the step's outcome in the same kernel call (`end_step`: the worlds' bound
+    `kernels.end_step`, which advances `episode_step`; `settings`: the worlds' `step_settings`):
+    (observation, flags (3, N) [collision, terminated, truncated], outcome (3, N) [lead command, follower
+    command, reward])."""
     n = episode_step.shape[0]
     rows, flags = np.empty((len(kernels.OBS_ROWS) + 3, n)), np.empty((3, n), dtype=bool)
-    bound.end_step(episode_step, episode_steps, failed, reward_kind, target_s, rows, flags)
+    end_step(episode_step, *settings, failed, rows, flags)
     return Observation.of_rows(rows[:len(kernels.OBS_ROWS)], flags[0]), flags, rows[len(kernels.OBS_ROWS):]
+
+
+def step_settings(specs: list[TaskSpec], counts: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """What `kernels.end_step` reads of the tasks of worlds end to end (`counts[i]` worlds of `specs[i]`):
+    (2, N) int64 [episode steps, reward kind] and (N,) the reward's target headway, s."""
+    ints = np.concatenate([np.array([[s.episode_steps], [reward_kind(s)]], dtype=np.int64).repeat(n, axis=1)
+                           for s, n in zip(specs, counts, strict=True)], axis=1)
+    targets = np.concatenate([np.full(n, float(s.target_headway_s)) for s, n in zip(specs, counts, strict=True)])
+    return ints, targets
 
 
 def observe(hm: HighwayModel, sim: SimArrays, control_timestep_s: float) -> Observation:

@@ -231,14 +231,16 @@ def guard(accel: np.ndarray, failed: np.ndarray, clipped: np.ndarray, low: float
 @jit
 def end_step(qpos: np.ndarray, qvel: np.ndarray, userdata: np.ndarray, sensordata: np.ndarray,
              pair_friction: np.ndarray, cars_i: np.ndarray, cars_f: np.ndarray, sensor: int, dt: float,
-             episode_step: np.ndarray, episode_steps: int, failed: np.ndarray, reward_kind: int, target_s: float,
+             episode_step: np.ndarray, task_i: np.ndarray, target_s: np.ndarray, failed: np.ndarray,
              rows: np.ndarray, flags: np.ndarray) -> None:
     """`mjarl.episodes.arena.Arena.end_step` in every world, in one call (the arguments fixed for given worlds
     first, as `observe`'s, `core.bound_kernels`): the observation (`observe`: rows
     0-7, collision in flags[0]); the episode step advances; terminated (flags[1]) on a collision or a
-    failure of the follower under test (`failed`: one per world, or none), truncated (flags[2]) at the time
-    limit otherwise; both commands as the controller applied them (rows 8 the lead's, 9 the follower's)
-    and the task's reward (row 10, as `rewards`)."""
+    failure of the follower under test (`failed`: one per world, or fewer, the rest not failed), truncated
+    (flags[2]) at the time limit otherwise; both commands as the controller applied them (rows 8 the lead's,
+    9 the follower's) and the task's reward (row 10, as `rewards`). Each world's task settings are its own
+    (`task_i` (2, N): episode steps and reward kind; `target_s` (N,): the reward's target headway), so that
+    one call ends the step of several arenas' worlds (`mjarl.episodes.arena.ArenaPack`)."""
     values, outcome = rows[:8], rows[8:]
     for i in range(qpos.shape[0]):
         _observe(i, qpos, qvel, userdata, sensordata, pair_friction, cars_i, cars_f, sensor, dt, values, flags[0])
@@ -246,10 +248,10 @@ def end_step(qpos: np.ndarray, qvel: np.ndarray, userdata: np.ndarray, sensordat
         collision = flags[0, i]
         ended = collision or (i < failed.shape[0] and failed[i])
         flags[1, i] = ended
-        flags[2, i] = episode_step[i] >= episode_steps and not ended
+        flags[2, i] = episode_step[i] >= task_i[0, i] and not ended
         outcome[0, i] = userdata[i, cars_i[LEAD, UD_CMD]]
         outcome[1, i] = userdata[i, cars_i[FOLLOWER, UD_CMD]]
-        outcome[2, i] = _reward(reward_kind, values[3, i], values[1, i], collision, target_s)
+        outcome[2, i] = _reward(task_i[1, i], values[3, i], values[1, i], collision, target_s[i])
 
 
 @jit

@@ -11,6 +11,7 @@ from mjarl.sim.core import (
     SimArrays,
     WorldBatch,
     apply_actions,
+    bound_end_step,
     check_world_count,
     new_batch,
 )
@@ -50,6 +51,10 @@ class PhysicsPack:
         self.controller = controller
         self.limits = CommandLimits.of_rows(specs, counts)
         self.sim = SimArrays.of_batch(self.batch)  # every row: the members' are views of these
+        self.end_step = bound_end_step(self.highway, self.sim, self.spec.control_timestep_s)
+        """`kernels.end_step` over every row (`mjarl.episodes.arena.ArenaPack` ends all its arenas' steps so)."""
+        self.bounds = bounds.tolist()
+        """Member i's rows are bounds[i]:bounds[i + 1]."""
         self._ids: tuple[bytes, np.ndarray | None] = (b"", None)
 
     def _active_ids(self) -> np.ndarray | None:

@@ -171,7 +171,10 @@ class EpisodeRecorder:
                     acc["min_gap_m"], obs.gap_m, acc["max_closing"], obs.relative_speed_mps, acc["return"],
                     step.reward)
         self.signals.put(self.every_world, self.steps, obs)
-        finished = []
+        finished: list[FinishedEpisode] = []
+        if not ended.any():  # most steps: nothing to judge or finish
+            self.closing = -obs.relative_speed_mps
+            return finished
         rows = np.flatnonzero(ended)
         robustness = self.signals.judge(rows, self.steps[rows] + 1)
         for i, r in enumerate(rows):

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from mjarl.agents.strategies import Limits
-from mjarl.episodes.arena import Arena, ArenaPack, Step
+from mjarl.episodes.arena import Arena, ArenaPack, Step, joined_step
 from mjarl.errors import MjarlError
 from mjarl.sim import rows
 from mjarl.testing.methods.objective import COLLISION, Objective
@@ -199,14 +199,23 @@ class Lockstep:
             active = self._active()
             steps = self._step(self._actions(active))
             live = [i for i, step in enumerate(steps) if step is not None]
-            endeds = {i: steps[i].terminated | steps[i].truncated for i in live}
-            views = {i: steps[i].obs.agent_vector() for i in live}
+            joined = joined_step(steps) if self.pack is not None else None  # every member's, end to end
+            if joined is not None:  # each member's rows of the whole pack's arrays: the same values, one call
+                ended_all, view_all = joined.terminated | joined.truncated, joined.obs.agent_vector()
+                endeds = {i: ended_all[a:b] for i, (_, a, b) in enumerate(self.pack.spans)}
+                views = {i: view_all[a:b] for i, (_, a, b) in enumerate(self.pack.spans)}
+            else:
+                endeds = {i: steps[i].terminated | steps[i].truncated for i in live}
+                views = {i: steps[i].obs.agent_vector() for i in live}
             for i in live:
                 self.members[i].observing(steps[i])
             for group in self._groups(live):
-                self._on_rows(group, [len(views[i]) for i in group], "observe",
-                              rows.join_fields([steps[i] for i in group]), rows.concat([endeds[i] for i in group]),
-                              rows.concat([views[i] for i in group]))
+                counts = [len(views[i]) for i in group]
+                if joined is not None and len(group) == len(self.members) > 1:  # all of them, in order
+                    self._on_rows(group, counts, "observe", joined, ended_all, view_all)
+                    continue
+                self._on_rows(group, counts, "observe", rows.join_fields([steps[i] for i in group]),
+                              rows.concat([endeds[i] for i in group]), rows.concat([views[i] for i in group]))
             for i in live:
                 self.members[i].finish_step(steps[i], endeds[i], views[i], on_steps[i], on_resets[i])
 
