@@ -19,9 +19,11 @@ from mjarl.sim import rows
 from mjarl.sim.core import Observation
 
 
-def replies(drivers: list, observations: list[Observation]) -> list[np.ndarray]:
+def replies(drivers: list, observations: list[Observation], joints: dict | None = None) -> list[np.ndarray]:
     """`[driver.act(obs) for ...]`, the drivers of one batch key in one call (a single driver, a run
-    alone, is its own join: it acts as itself)."""
+    alone, is its own join: it acts as itself). `joints`: where the same drivers are asked step after
+    step (an `ArenaPack`), a dict kept by the caller in which their joins are kept from call to call
+    (`rows.Joint`: no join and scatter of their rows a step)."""
     if len(drivers) == 1:
         return [drivers[0].act(observations[0])]
     groups: dict[object, list[int]] = {}
@@ -35,16 +37,26 @@ def replies(drivers: list, observations: list[Observation]) -> list[np.ndarray]:
             out[members[0]] = drivers[members[0]].act(observations[members[0]])
             continue
         inners = [_inner(drivers[i]) for i in members]
-        counts = [len(observations[i].gap_m) for i in members]
-        joined = rows.join(inners, counts)
+        counts = [len(observations[i].collision) for i in members]
+        joint = _joint(joints, inners, counts)
         first = drivers[members[0]]
         with first.naming_errors() if isinstance(first, GuardedFollower) else contextlib.nullcontext():
-            raw = joined.act(rows.join_fields([observations[i] for i in members]))
-        rows.scatter(joined, inners, counts)
+            raw = joint.call("act", rows.join_fields([observations[i] for i in members]))
         for i, part in zip(members, rows.split(np.asarray(raw), counts), strict=True):
             driver = drivers[i]
             out[i] = driver.check(observations[i], part) if isinstance(driver, GuardedFollower) else part
     return out
+
+
+def _joint(joints: dict | None, inners: list, counts: list[int]) -> rows.Joint:
+    """The join of `inners` (of `counts` rows each): the one kept in `joints` for them, else a new one."""
+    if joints is None:
+        return rows.Joint(inners, counts)
+    key = (tuple(map(id, inners)), tuple(counts))  # a kept Joint holds its members: their ids stay theirs
+    joint = joints.get(key)
+    if joint is None:
+        joint = joints[key] = rows.Joint(inners, counts)
+    return joint
 
 
 def _inner(driver: object) -> object:

@@ -359,6 +359,7 @@ class ArenaPack:
         for arena, start, stop in self.spans:
             arena.episode_step = self._episode_step[start:stop]
         self._settings = step_settings(specs, [a.num_worlds for a in self.arenas])
+        self._joints: dict = {}  # the followers' joins, kept from step to step (`batched.replies`)
 
     def __len__(self) -> int:
         return len(self.arenas)
@@ -374,7 +375,7 @@ class ArenaPack:
         # every action before any driver acts: a refused one must advance none
         checked = {i: checked_action(self.arenas[i], actions[i]) for i in active}
         replies = dict(zip(active, batched.replies([self.arenas[i].driver for i in active],
-                                                   [self.arenas[i].obs for i in active]), strict=True))
+                                                   [self.arenas[i].obs for i in active], self._joints), strict=True))
         self.physics.apply([arena.commands(checked[i], replies[i], checked=True) if i in replies else None
                             for i, arena in enumerate(self.arenas)])
         self.physics.step()

@@ -12,6 +12,7 @@ import copy
 import dataclasses
 import functools
 from collections.abc import Callable
+from typing import Any
 
 import mujoco
 import mujoco.batch
@@ -88,19 +89,19 @@ class Observation:
         """The observation whose fields are the rows of `values` (`mjarl.sim.kernels.OBS_ROWS`' order) and
         `collision`: views, no copies. Made without the generated `__init__` (whose per-field
         `object.__setattr__` of a frozen dataclass cost 3 us a control step), and each float field's view is
-        made on its first read (`__getattr__`): eight views cost 3.5 us a step, and a gym env or a pack's
+        made on its first read (`_RowField`): eight views cost 3.5 us a step, and a gym env or a pack's
         joined rows read none of them. The object is the same: every field reads as it did."""
         # `_rows` is not a field: `agent_vector`, `floats_of` and the lazy fields read the rows at once
         return frozen_value(cls, {"collision": collision, "_rows": values})
 
-    def __getattr__(self, name: str) -> np.ndarray:
-        # called only for a missing attribute: a float field of an observation made by `of_rows`, made now
-        index = _OBS_ROW_INDEX.get(name)
-        rows = self.__dict__.get("_rows")
-        if index is None or rows is None:
-            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
-        view = self.__dict__[name] = rows[index]
-        return view
+    @classmethod
+    def join_values(cls, items: list[Observation]) -> Observation | None:
+        """`rows.join_fields` of observations made by `of_rows`: their rows end to end in two calls (None
+        where one was made otherwise: joined field by field)."""
+        if not all("_rows" in item.__dict__ for item in items):
+            return None
+        return cls.of_rows(np.concatenate([item.__dict__["_rows"] for item in items], axis=1),
+                           np.concatenate([item.collision for item in items]))
 
     def worlds(self, start: int, stop: int) -> Observation:
         """Worlds start:stop of an observation made by `of_rows`, as one made so (views, no copies)."""
@@ -131,8 +132,25 @@ class Observation:
         return {f.name: getattr(self, f.name)[i].item() for f in dataclasses.fields(self)}
 
 
-_OBS_ROW_INDEX = {name: i for i, name in enumerate(kernels.OBS_ROWS)}
-"""An `Observation` float field's row in `of_rows`' values."""
+class _RowField:
+    """An `Observation` float field, where `of_rows` made the observation: its row of the values, made on
+    the first read and kept. A non-data descriptor: the instance's own value (which the generated
+    `__init__` sets, as it sets every field) comes first, so only observations made by `of_rows` reach it."""
+
+    __slots__ = ("index", "name")
+
+    def __init__(self, name: str, index: int) -> None:
+        self.name, self.index = name, index
+
+    def __get__(self, obs: Observation | None, owner: type | None = None) -> Any:
+        if obs is None:  # looked up on the class
+            return self
+        view = obs.__dict__[self.name] = obs.__dict__["_rows"][self.index]
+        return view
+
+
+for _index, _name in enumerate(kernels.OBS_ROWS):  # after @dataclass, which took the fields without defaults
+    setattr(Observation, _name, _RowField(_name, _index))
 
 
 def headway(gap_m: np.ndarray, follower_speed_mps: np.ndarray) -> np.ndarray:

@@ -216,6 +216,10 @@ def join_fields(items: list[Any]) -> Any:
     field (dataclass fields joined the same way); a single one as it is."""
     if len(items) == 1:
         return items[0]
+    own = getattr(type(items[0]), "join_values", None)  # a class that joins its values faster itself
+    joined = own(items) if own is not None else None
+    if joined is not None:
+        return joined
     fields = {}
     for f in dataclasses.fields(items[0]):
         values = [getattr(item, f.name) for item in items]
@@ -232,8 +236,14 @@ def concat(arrays: list[np.ndarray]) -> np.ndarray:
 
 
 def split(joined: np.ndarray, counts: list[int]) -> list[np.ndarray]:
-    """A joined reply (rows end to end) cut back into one part per member."""
-    return np.split(joined, np.cumsum(counts)[:-1]) if len(counts) > 1 else [joined]
+    """A joined reply (rows end to end) cut back into one part per member (views, as `np.split`'s)."""
+    if len(counts) == 1:
+        return [joined]
+    parts, start = [], 0
+    for n in counts:
+        parts.append(joined[start:start + n])
+        start += n
+    return parts
 
 
 def _names(owner: Any, kind: str) -> tuple[str, ...]:

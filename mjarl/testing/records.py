@@ -74,16 +74,21 @@ _ACCUMULATORS = ("min_headway_s", "min_gap_m", "max_closing", "return")
 
 
 @jit
-def _accumulate(steps: np.ndarray, lead_actions: np.ndarray, lead_cmd: np.ndarray, min_headway: np.ndarray,
+def _accumulate(steps: np.ndarray, lead_actions: np.ndarray, lead_cmd: np.ndarray, mu_series: np.ndarray,
+                mu: np.ndarray, sigma_series: np.ndarray, sigma: np.ndarray, min_headway: np.ndarray,
                 headway: np.ndarray, min_gap: np.ndarray, gap: np.ndarray, max_closing: np.ndarray,
                 relative_speed: np.ndarray, returns: np.ndarray, reward: np.ndarray) -> None:
     """`EpisodeRecorder.on_step`'s per-world columns in one call, with numpy's bytes: the lead's command at
-    each world's step, the step counts, the running minima of headway and gap (NaN propagating, a tie
-    giving the second operand, as `np.minimum`), the running maximum of the closing speed and the return."""
+    each world's step (and the adversary's intent, `mu` and `sigma`, where they are given: none, or one per
+    world), the step counts, the running minima of headway and gap (NaN propagating, a tie giving the second
+    operand, as `np.minimum`), the running maximum of the closing speed and the return."""
     for i in range(steps.shape[0]):
         if steps[i] >= lead_actions.shape[1]:
             raise IndexError("an episode ran past its recorded length")
         lead_actions[i, steps[i]] = lead_cmd[i]
+        if mu.shape[0]:
+            mu_series[i, steps[i]] = mu[i]
+            sigma_series[i, steps[i]] = sigma[i]
         steps[i] += 1
         min_headway[i] = nan_minimum(min_headway[i], headway[i])
         min_gap[i] = nan_minimum(min_gap[i], gap[i])
@@ -93,6 +98,14 @@ def _accumulate(steps: np.ndarray, lead_actions: np.ndarray, lead_cmd: np.ndarra
 
 _SERIES = ("lead_actions", "adversary_mu", "adversary_sigma")
 _NONE = np.zeros(0, dtype=np.int64)  # a driver without failure flags or clip counts
+_NO_INTENT = np.zeros(0)  # a step without the adversary's intent
+
+
+def _per_world(value: object, n: int) -> np.ndarray:
+    """`value` as n float64 values, broadcast as an assignment to n entries would broadcast it."""
+    if type(value) is np.ndarray and value.shape == (n,) and value.dtype == np.float64:
+        return value
+    return np.broadcast_to(np.asarray(value, dtype=np.float64), (n,))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -162,14 +175,14 @@ class EpisodeRecorder:
     def on_step(self, step: Step, ended: np.ndarray, intent: dict | None) -> list[FinishedEpisode]:
         """Accumulate one control step; the counted episodes that ended at it."""
         acc, obs = self.acc, step.obs
+        mu = sigma = _NO_INTENT
         if intent is not None:
-            at = (self.every_world, self.steps)
             self.has_intent = True
-            self.adversary_mu[at] = intent["mu_mps2"]
-            self.adversary_sigma[at] = intent["sigma_mps2"]
-        _accumulate(self.steps, self.lead_actions, step.lead_cmd_mps2, acc["min_headway_s"], obs.headway_s,
-                    acc["min_gap_m"], obs.gap_m, acc["max_closing"], obs.relative_speed_mps, acc["return"],
-                    step.reward)
+            n = len(self.steps)
+            mu, sigma = _per_world(intent["mu_mps2"], n), _per_world(intent["sigma_mps2"], n)
+        _accumulate(self.steps, self.lead_actions, step.lead_cmd_mps2, self.adversary_mu, mu, self.adversary_sigma,
+                    sigma, acc["min_headway_s"], obs.headway_s, acc["min_gap_m"], obs.gap_m, acc["max_closing"],
+                    obs.relative_speed_mps, acc["return"], step.reward)
         self.signals.put(self.every_world, self.steps, obs)
         finished: list[FinishedEpisode] = []
         if not ended.any():  # most steps: nothing to judge or finish
