@@ -6,6 +6,7 @@ up, then times `--collects` collects by CPU time (`time.process_time`) and wall 
 the rounds per checkout, in world control steps per CPU second and per wall second.
 
     python benchmarks/pack_ab.py CHECKOUT_A CHECKOUT_B [--method paper] [--rounds 3] [--collects 10] [--smoke]
+    python benchmarks/pack_ab.py CHECKOUT_A CHECKOUT_B --method strong --followers mlp   # bench --grid's TS MLP
 """
 
 from __future__ import annotations
@@ -20,10 +21,13 @@ from pathlib import Path
 CHILD = """
 import json, sys, tempfile, time
 sys.path.insert(0, sys.argv[1])
+import torch
+torch.set_num_threads(1)  # as every attack run (`mjarl.testing.attack.run_until_done`)
 import profile_pack
 method, runs, worlds, collects = sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])
+followers = tuple(sys.argv[6].split(","))
 with tempfile.TemporaryDirectory() as out:
-    pack = profile_pack._pack(method, runs, worlds, out)
+    pack = profile_pack._pack(method, runs, worlds, out, followers)
     pack.collect()
     cpu, wall = time.process_time(), time.perf_counter()
     for _ in range(collects):
@@ -35,12 +39,13 @@ print(json.dumps({"mjarl": mjarl.__file__, "steps": steps, "cpu": cpu, "wall": w
 """
 
 
-def run_once(checkout: Path, method: str, runs: int, worlds: int, collects: int) -> dict:
+def run_once(checkout: Path, method: str, runs: int, worlds: int, collects: int,
+             followers: tuple[str, ...] = ("il", "rl")) -> dict:
     # -P: the working directory is not put first on sys.path, so a checkout run from has no say
     env = {**os.environ, "PYTHONPATH": str(checkout)}
     done = subprocess.run([sys.executable, "-P", "-c", CHILD, str(checkout / "benchmarks"), method, str(runs),
-                           str(worlds), str(collects)], env=env, capture_output=True, text=True, timeout=1200,
-                          check=False)
+                           str(worlds), str(collects), ",".join(followers)], env=env, capture_output=True, text=True,
+                          timeout=1200, check=False)
     if done.returncode != 0:
         raise SystemExit(f"{checkout}: {done.stderr[-2000:]}")
     result = json.loads(done.stdout.strip().splitlines()[-1])
@@ -54,6 +59,8 @@ def main() -> None:
     parser.add_argument("--method", default="paper")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--collects", type=int, default=10)
+    parser.add_argument("--followers", nargs="+", default=["il", "rl"],
+                        help="followers in turn; mlp: `mjarl bench --grid`'s TorchScript MLP")
     parser.add_argument("--smoke", action="store_true", help="2 runs of 4 worlds, 1 collect, 1 round")
     args = parser.parse_args()
     here = Path(__file__).resolve().parents[1]
@@ -63,10 +70,11 @@ def main() -> None:
     best: dict[int, dict] = {}
     for _ in range(rounds):
         for i, checkout in enumerate(checkouts):
-            r = run_once(checkout, args.method, runs, worlds, collects)
+            r = run_once(checkout, args.method, runs, worlds, collects, tuple(args.followers))
             if i not in best or r["cpu"] < best[i]["cpu"]:
                 best[i] = r
-    print(f"`{args.method}`, {runs} runs of {worlds} worlds, {collects} collects, best of {rounds} interleaved rounds")
+    print(f"`{args.method}` against {' and '.join(args.followers)}, {runs} runs of {worlds} worlds, "
+          f"{collects} collects, best of {rounds} interleaved rounds")
     print("| checkout | world-steps per CPU s | world-steps per wall s |")
     print("| --- | --- | --- |")
     for i, checkout in enumerate(checkouts):
