@@ -43,6 +43,80 @@ def test_packed_arenas_equal_the_arenas_alone_bit_for_bit():
     assert all((a.episode_step < 500).all() for a in alone), "episodes restarted"
 
 
+def _fields(value) -> dict:
+    """A Step's or an Observation's fields, nested ones flattened, as arrays."""
+    import dataclasses
+
+    out = {}
+    for f in dataclasses.fields(value):
+        item = getattr(value, f.name)
+        out.update({f"{f.name}.{k}": v for k, v in _fields(item).items()} if dataclasses.is_dataclass(item)
+                   else {f.name: np.asarray(item)})
+    return out
+
+
+def test_a_packs_joined_step_is_its_arenas_steps_end_to_end():
+    """One kernel call ends a pack's step: each arena's step (observation included, every field) is what
+    the arena alone gives, and `Steps.joined` is their join field by field; an arena standing still leaves
+    no joined step."""
+    from mjarl.sim import rows
+
+    specs = [_spec(f, v, episode_s=0.6) for f, v, _, _ in PACKED]  # 15 steps: episodes end and restart
+    counts = [n for *_, n in PACKED]
+    seeds = [s for _, _, s, _ in PACKED]
+    pack = ArenaPack(specs, counts, seeds)
+    alone = [Arena(spec, n, seed=seed) for spec, n, seed in zip(specs, counts, seeds, strict=True)]
+    for arena in [*pack.arenas, *alone]:
+        arena.reset()
+    rng = np.random.default_rng(3)
+    truncations = 0
+    for _ in range(40):
+        actions = [rng.uniform(-6, 2, n) for n in counts]
+        steps = pack.step(actions)
+        for step, arena, packed_arena, action in zip(steps, alone, pack.arenas, actions, strict=True):
+            own = arena.step(action)
+            fields = _fields(own)
+            assert fields.keys() == _fields(step).keys()
+            for name, value in _fields(step).items():
+                np.testing.assert_array_equal(value, fields[name], err_msg=name)
+            truncations += int(own.truncated.sum())
+            for a in (arena, packed_arena):
+                a.reset_ended(own.terminated | own.truncated)
+        joined, expected = _fields(steps.joined), _fields(rows.join_fields(list(steps)))
+        assert joined.keys() == expected.keys()
+        for name, value in joined.items():
+            np.testing.assert_array_equal(value, expected[name], err_msg=name)
+    assert truncations >= sum(counts) * 2, "every world's episode ended and restarted"
+    pack.active[1] = False
+    steps = pack.step([np.zeros(counts[0]), None, np.zeros(counts[2])])
+    assert steps[1] is None and steps.joined is None
+
+
+def test_observation_fields_read_lazily_as_ever():
+    """An observation made from one block of rows reads, copies, pickles and compares as one made field by
+    field."""
+    import copy
+    import dataclasses
+    import pickle
+
+    from mjarl.sim.core import Observation
+    from mjarl.sim.kernels import OBS_ROWS
+
+    values = np.arange(3.0 * len(OBS_ROWS)).reshape(len(OBS_ROWS), 3)
+    collision = np.array([False, True, False])
+    lazy = Observation.of_rows(values, collision)
+    eager = Observation(**dict(zip(OBS_ROWS, values.copy(), strict=True)), collision=collision.copy())
+    for other in (lazy, pickle.loads(pickle.dumps(lazy)), copy.deepcopy(lazy), copy.copy(lazy)):
+        for f in dataclasses.fields(Observation):
+            np.testing.assert_array_equal(getattr(other, f.name), getattr(eager, f.name), err_msg=f.name)
+    assert lazy.headway_s is lazy.headway_s  # made once, then kept
+    np.testing.assert_array_equal(dataclasses.replace(lazy, friction=np.zeros(3)).friction, np.zeros(3))
+    np.testing.assert_array_equal(lazy.worlds(1, 3).gap_m, eager.gap_m[1:3])
+    np.testing.assert_array_equal(Observation.join_values([lazy, lazy.worlds(0, 1)]).lead_speed_mps,
+                                  np.concatenate([eager.lead_speed_mps, eager.lead_speed_mps[:1]]))
+    assert Observation.join_values([lazy, eager]) is None  # one made field by field: joined field by field
+
+
 def test_pack_refuses_mixed_physics_and_stepping_alone():
     base = _spec("il", (17.0, 30.0))
     other = suite.get_spec("highway", "attack_17_30", physics_timestep_s=0.01)
