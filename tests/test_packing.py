@@ -16,16 +16,22 @@ def _spec(follower, speeds, episode_s=20.0):
     return suite.get_spec("highway", "attack_17_30", follower=follower, lead_speed_mps=speeds, episode_s=episode_s)
 
 
-def test_packed_arenas_equal_the_arenas_alone_bit_for_bit():
-    """Same lead commands into a pack of three different runs and into each run alone: identical MuJoCo
-    states, follower commands, rewards and episode ends at every step, across episode restarts."""
-    specs = [_spec(f, v) for f, v, _, _ in PACKED]
+def _packed_and_alone(episode_s: float) -> tuple[ArenaPack, list[Arena], list[int]]:
+    """`PACKED`'s runs in one pack and each alone, reset: (pack, arenas alone, world counts)."""
+    specs = [_spec(f, v, episode_s) for f, v, _, _ in PACKED]
     counts = [n for *_, n in PACKED]
     seeds = [s for _, _, s, _ in PACKED]
     pack = ArenaPack(specs, counts, seeds)
     alone = [Arena(spec, n, seed=seed) for spec, n, seed in zip(specs, counts, seeds, strict=True)]
     for arena in [*pack.arenas, *alone]:
         arena.reset()
+    return pack, alone, counts
+
+
+def test_packed_arenas_equal_the_arenas_alone_bit_for_bit():
+    """Same lead commands into a pack of three different runs and into each run alone: identical MuJoCo
+    states, follower commands, rewards and episode ends at every step, across episode restarts."""
+    pack, alone, counts = _packed_and_alone(episode_s=20.0)
     rng = np.random.default_rng(7)
     for _ in range(600):  # 24 s: every world restarts at least once (episodes of 20 s)
         actions = [rng.uniform(-6, 2, n) for n in counts]
@@ -61,13 +67,7 @@ def test_a_packs_joined_step_is_its_arenas_steps_end_to_end():
     no joined step."""
     from mjarl.sim import rows
 
-    specs = [_spec(f, v, episode_s=0.6) for f, v, _, _ in PACKED]  # 15 steps: episodes end and restart
-    counts = [n for *_, n in PACKED]
-    seeds = [s for _, _, s, _ in PACKED]
-    pack = ArenaPack(specs, counts, seeds)
-    alone = [Arena(spec, n, seed=seed) for spec, n, seed in zip(specs, counts, seeds, strict=True)]
-    for arena in [*pack.arenas, *alone]:
-        arena.reset()
+    pack, alone, counts = _packed_and_alone(episode_s=0.6)  # 15 steps: episodes end and restart
     rng = np.random.default_rng(3)
     truncations = 0
     for _ in range(40):

@@ -245,8 +245,12 @@ class Arena:
     def end_step(self) -> Step:
         """The outcome half of `step`, once the physics has stepped: the worlds' observation, and their
         rewards, flags and applied commands (one kernel call, `mjarl.sim.core.observe_outcome`)."""
-        failed = self.driver.failed if self._guarded else _NONE_FAILED
-        return self._ended(*observe_outcome(self.worlds.kernels.end_step, self.episode_step, self._settings, failed))
+        return self._ended(*observe_outcome(self.worlds.kernels.end_step, self.episode_step, self._settings,
+                                            self._failed()))
+
+    def _failed(self) -> np.ndarray:
+        """The guard's failure flags of the follower under test (none where nothing guards it)."""
+        return self.driver.failed if self._guarded else _NONE_FAILED
 
     def _ended(self, obs: Observation, flags: np.ndarray, outcome: np.ndarray) -> Step:
         """The step whose observation, flags and outcome `observe_outcome` gave (this arena's worlds)."""
@@ -256,7 +260,7 @@ class Arena:
     def failed_rows(self) -> np.ndarray:
         """The follower under test's failures, one per world (False where its guard has no row yet; none
         failed where nothing guards a follower)."""
-        failed = self.driver.failed if self._guarded else _NONE_FAILED
+        failed = self._failed()
         if len(failed) == self.num_worlds:
             return failed
         rows = np.zeros(self.num_worlds, dtype=bool)
